@@ -1,0 +1,17 @@
+"""Caustic Volumes: refractive water caustics for Blender (extension entry point)."""
+
+from .addon import cli, props, ui
+from . import operators
+
+# Registered in this order, unregistered in reverse.
+_modules = (props, operators, ui, cli)
+
+
+def register():
+    for module in _modules:
+        module.register()
+
+
+def unregister():
+    for module in reversed(_modules):
+        module.unregister()

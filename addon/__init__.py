@@ -1,0 +1,1 @@
+"""Blender glue around the numpy-only core in ``addon.core``."""

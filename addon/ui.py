@@ -1,0 +1,11 @@
+"""Sidebar panel."""
+
+_classes = ()
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass

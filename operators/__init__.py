@@ -1,0 +1,9 @@
+"""Blender operators: thin wrappers that read properties, call the pipeline, report."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass
