@@ -1,0 +1,96 @@
+"""Caustic beams: one per water triangle, swept along the refracted directions.
+
+A beam carries the flux Φ (W, RGB) that enters its water triangle; at height z
+(water frame) it crosses the plane z = const in the triangle q₀q₁q₂(z) with
+qᵢ(z) = pᵢ + dᵢ·(z − pᵢ.z)/dᵢ.z, so its horizontal flux density there is
+H(z) = Φ / |a(z)| (W/m²), a(z) the signed area of that cross-section.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mesh import triangle_area_vectors
+from .optics import refract_into_water
+
+# Refracted directions shallower than this (|d.z|) cannot reach a deeper plane in
+# any useful distance; their beams are dropped (89.4° from vertical).
+MIN_DOWNWARD = 1e-2
+
+
+@dataclass
+class BeamSet:
+    """Beams as arrays, in the water frame.
+
+    top:        (M, 3, 3) triangle vertices pᵢ, m.
+    directions: (M, 3, 3) unit refracted directions dᵢ (dᵢ.z < 0).
+    power:      (M,) flux entering each triangle, W (for a white light of unit colour).
+    colour:     (3,) the light's linear RGB colour; the RGB flux is power ⊗ colour.
+    vertex_ids: (M, 3) water vertex indices (shared edges are recognised by them).
+    flat_direction: (3,) refracted direction through flat water, for ``intensity`` mode.
+    """
+
+    top: np.ndarray
+    directions: np.ndarray
+    power: np.ndarray
+    colour: np.ndarray
+    vertex_ids: np.ndarray
+    flat_direction: np.ndarray
+
+    def __len__(self):
+        return len(self.power)
+
+    @property
+    def total_flux(self):
+        """Σ Φ over beams, RGB (3,) W."""
+        return self.power.sum() * self.colour
+
+    def cross_section(self, z, rows=None):
+        """Corners (n, 3, 2) of the cross-sections of beams ``rows`` (all if ``None``)
+        at heights ``z`` (scalar or one per row), m."""
+        top = self.top if rows is None else self.top[rows]
+        dirs = self.directions if rows is None else self.directions[rows]
+        z = np.broadcast_to(np.asarray(z, dtype=np.float64), (len(top),))
+        t = (z[:, None] - top[:, :, 2]) / dirs[:, :, 2]
+        return top[:, :, :2] + dirs[:, :, :2] * t[..., None]
+
+    def subset(self, keep):
+        return BeamSet(self.top[keep], self.directions[keep], self.power[keep],
+                       self.colour, self.vertex_ids[keep], self.flat_direction)
+
+
+def build_beams(vertices, triangles, normals, light, ior):
+    """Beams of a water mesh lit by ``light`` (``lights.Light``), all in the water frame.
+
+    vertices (V, 3) m, triangles (T, 3) vertex indices, normals (V, 3) smooth unit
+    normals, ior the water's refractive index. Triangle winding is made to face +z
+    as a whole (a mesh with downward normals is flipped). Beams with no flux, a
+    degenerate (zero-area) triangle or a refracted direction too shallow to go
+    down (see ``MIN_DOWNWARD``) are dropped. Φ = mean over corners of
+    (Eᵢ·Tᵢ·max(0, lᵢ·A)), A the triangle's area vector: S·T̄·max(0, l·A) for a sun.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    normals = np.asarray(normals, dtype=np.float64)
+    area_vectors = triangle_area_vectors(vertices, triangles)
+    if area_vectors[:, 2].sum() < 0.0:  # the mesh faces down: flip it as a whole
+        triangles = triangles[:, ::-1]
+        area_vectors = -area_vectors
+    if np.sum(normals * np.array([0.0, 0.0, 1.0]), axis=1).mean() < 0.0:
+        normals = -normals
+
+    to_light, irradiance = light.incident(vertices)
+    directions, _, transmittance = refract_into_water(to_light, normals, ior)
+
+    corner_flux = (irradiance * transmittance)[triangles] * np.maximum(
+        0.0, np.einsum("tcj,tj->tc", to_light[triangles], area_vectors))
+    power = corner_flux.mean(axis=1)
+
+    beam_dirs = directions[triangles]
+    area = np.linalg.norm(area_vectors, axis=1)
+    keep = (power > 0.0) & (area > 0.0) & np.all(beam_dirs[:, :, 2] < -MIN_DOWNWARD, axis=1)
+
+    flat_to_light, _ = light.incident(np.zeros((1, 3)))
+    flat_dir, _, _ = refract_into_water(flat_to_light, np.array([[0.0, 0.0, 1.0]]), ior)
+    return BeamSet(vertices[triangles][keep], beam_dirs[keep], power[keep],
+                   np.asarray(light.colour, dtype=np.float64), triangles[keep], flat_dir[0])

@@ -1,0 +1,212 @@
+"""CPU backend: irradiance of a ``BeamSet`` at arbitrary receiver points, vectorised.
+
+Every (beam, point) pair whose point may lie in the beam is found by binning, with
+no Python loop over beams or points: points go into cells of a sheared grid (x and
+y measured along the flat-water refraction direction, so oblique beams stay
+compact) stacked in height slabs; each beam lists the cells its cross-sections
+cover within each slab. Each candidate pair then gets the exact test of PHYSICS.md:
+the point's xy inside the cross-section q₀q₁q₂(z) at its own height, below the
+water surface, and
+
+    E = H(z) · max(0, N·(−d)) / |d.z|,   H(z) = Φ / max(|a(z)|, a_min),
+
+d the refracted direction interpolated at the point's barycentrics. ``a_min`` is
+the sample's footprint area: a beam focused to less than a texel cannot be
+resolved by it, and its flux is spread over the texel instead (this is what keeps
+focal points finite while conserving energy on average).
+"""
+
+import numpy as np
+
+from .ranges import chunks_by_weight, expand_boxes, expand_ranges
+
+VECTOR, INTENSITY = "vector", "intensity"
+MODES = (VECTOR, INTENSITY)
+
+_EDGES = ((1, 2), (2, 0), (0, 1))  # edge opposite corner k: (a, b)
+
+
+def irradiance_at_points(beams, positions, normals, footprint=None, mode=VECTOR,
+                         pair_budget=2_000_000):
+    """Irradiance (P, 3) RGB, W/m², at ``positions`` (P, 3) with unit ``normals`` (P, 3).
+
+    footprint: (P,) surface area each point stands for, m² (the focal clamp a_min);
+        ``None`` means point samples (a tiny floor only).
+    mode: ``vector`` sums flux-scaled light vectors and takes max(0, N·V) (exact on
+        walls); ``intensity`` sums H and applies the flat-water direction's cosine.
+    pair_budget: candidate (beam, point) pairs processed at once (memory bound).
+    """
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
+    positions = np.asarray(positions, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    count = len(positions)
+    light_vectors = np.zeros((count, 3))  # Σ H·(−d)/|d.z| per unit colour
+    density = np.zeros(count)  # Σ H per unit colour
+    if footprint is None:
+        footprint = np.zeros(count)
+    a_min = np.maximum(np.asarray(footprint, dtype=np.float64), 1e-30)
+    if len(beams) and count:
+        grid = _PointGrid(beams, positions)
+        for chunk in grid.beam_chunks(pair_budget):
+            beam_idx, point_idx = grid.candidate_pairs(chunk)
+            _accumulate(beams, positions, a_min, beam_idx, point_idx, light_vectors, density)
+    colour = np.asarray(beams.colour if len(beams) else np.ones(3), dtype=np.float64)
+    if mode == VECTOR:
+        cosine = np.maximum(0.0, np.sum(normals * light_vectors, axis=1))
+        return cosine[:, None] * colour[None, :]
+    flat = -beams.flat_direction if len(beams) else np.array([0.0, 0.0, 1.0])
+    flat_cos = np.maximum(0.0, normals @ flat) / max(abs(flat[2]), 1e-6)
+    return (density * flat_cos)[:, None] * colour[None, :]
+
+
+def _accumulate(beams, positions, a_min, beam_idx, point_idx, light_vectors, density):
+    """Exact inside test and irradiance for candidate pairs; adds into the sums."""
+    top = beams.top[beam_idx]  # (n, 3, 3)
+    dirs = beams.directions[beam_idx]
+    ids = beams.vertex_ids[beam_idx]
+    x = positions[point_idx]
+    q = beams.cross_section(x[:, 2], rows=beam_idx)  # (n, 3, 2)
+
+    edge = np.empty((len(x), 3))
+    inside = np.ones(len(x), dtype=bool)
+    tie_ok = []
+    for k, (a, b) in enumerate(_EDGES):  # three edges, not a loop over data
+        # Evaluate each edge from its lower vertex id so a shared edge gives exactly
+        # opposite values in both neighbouring beams (watertight: no gaps, no doubles).
+        forward = ids[:, a] < ids[:, b]
+        u = np.where(forward[:, None], q[:, a], q[:, b])
+        v = np.where(forward[:, None], q[:, b], q[:, a])
+        canonical = (v[:, 0] - u[:, 0]) * (x[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (x[:, 0] - u[:, 0])
+        sign = np.where(forward, 1.0, -1.0)
+        edge[:, k] = sign * canonical
+        tie_ok.append((canonical == 0.0, sign))
+    area2 = edge.sum(axis=1)  # twice the signed cross-section area
+    orient = np.sign(area2)
+    for k, (on_edge, sign) in enumerate(tie_ok):
+        inside &= (orient * edge[:, k] > 0.0) | (on_edge & (orient * sign > 0.0))
+    inside &= area2 != 0.0
+    if not inside.any():
+        return
+    keep = np.nonzero(inside)[0]
+    bary = edge[keep] / area2[keep, None]
+    top, dirs, x, pidx = top[keep], dirs[keep], x[keep], point_idx[keep]
+    surface_z = np.sum(bary * top[:, :, 2], axis=1)
+    below = x[:, 2] <= surface_z
+    if not below.all():
+        bary, top, dirs, x, pidx, keep = bary[below], top[below], dirs[below], x[below], pidx[below], keep[below]
+    d = np.einsum("nk,nkj->nj", bary, dirs)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    area = np.maximum(0.5 * np.abs(area2[keep]), a_min[pidx])
+    h = beams.power[beam_idx[keep]] / area
+    scale = h / np.maximum(-d[:, 2], 1e-6)
+    count = len(positions)
+    density += np.bincount(pidx, weights=h, minlength=count)
+    for axis in range(3):
+        light_vectors[:, axis] += np.bincount(pidx, weights=-d[:, axis] * scale, minlength=count)
+
+
+class _PointGrid:
+    """Receiver points binned in (height slab, sheared xy cell)."""
+
+    def __init__(self, beams, positions):
+        self.beams = beams
+        flat = beams.flat_direction
+        self.shear = flat[:2] / min(flat[2], -1e-6)  # xy drift per metre of height
+        top_z = beams.top[:, :, 2].max()
+        z = positions[:, 2]
+        usable = z <= top_z
+        self.z_lo = float(z[usable].min()) if usable.any() else top_z
+        self.z_hi = float(min(z[usable].max(), top_z)) if usable.any() else top_z
+
+        size = float(np.median(np.ptp(beams.top[:, :, :2], axis=1).max(axis=1)))
+        tan = beams.directions[:, :, :2] / beams.directions[:, :, 2:3] - self.shear
+        spread = float(np.median(np.ptp(tan, axis=1).max(axis=1) + np.abs(tan).max(axis=(1, 2))))
+        depth = self.z_hi - self.z_lo
+        uv = self._sheared(positions[:, :2], z)
+        self.uv_lo = uv[usable].min(axis=0) if usable.any() else np.zeros(2)
+        extent = (uv[usable].max(axis=0) - self.uv_lo) if usable.any() else np.zeros(2)
+        self.cell = _best_cell_size(size, len(beams), int(usable.sum()), extent)
+        self.slabs = int(np.clip(np.ceil(depth * spread / self.cell), 1, 64))
+        self.slab_height = max(depth / self.slabs, 1e-12)
+        cells = np.maximum(np.ceil(extent / self.cell), 1).astype(np.int64)
+        while cells.prod() * self.slabs > 1 << 26:  # keep cell ids and memory sane
+            self.cell *= 2.0
+            cells = np.maximum(np.ceil(extent / self.cell), 1).astype(np.int64)
+        self.cells = cells
+        cx, cy = self._cell_of(uv)
+        slab = self._slab_of(z)
+        keys = (slab * cells[1] + cy) * cells[0] + cx
+        keys[~usable] = -1
+        order = np.argsort(keys, kind="stable")
+        self.sorted_keys = keys[order]
+        self.order = order
+        self.first_usable = int(np.searchsorted(self.sorted_keys, 0))
+        self._pairs_per_beam = None
+
+    def _sheared(self, xy, z):
+        return xy - z[:, None] * self.shear[None, :]
+
+    def _cell_of(self, uv):
+        c = np.floor((uv - self.uv_lo) / self.cell).astype(np.int64)
+        return np.clip(c[:, 0], 0, self.cells[0] - 1), np.clip(c[:, 1], 0, self.cells[1] - 1)
+
+    def _slab_of(self, z):
+        s = np.floor((z - self.z_lo) / self.slab_height).astype(np.int64)
+        return np.clip(s, 0, self.slabs - 1)
+
+    def _beam_cells(self, start, stop):
+        """(beam index, cell key) for beams[start:stop] over every slab they reach."""
+        beams = self.beams
+        n = stop - start
+        owner_beam, slab = expand_ranges(np.full(n, self.slabs))
+        z0 = self.z_lo + slab * self.slab_height
+        z1 = z0 + self.slab_height
+        top = beams.top[start:stop]
+        beam_top = top[owner_beam, :, 2].max(axis=1)
+        z1 = np.minimum(z1, beam_top)
+        reach = z0 <= z1
+        owner_beam, slab, z0, z1 = owner_beam[reach], slab[reach], z0[reach], z1[reach]
+        corners = []
+        for zz in (z0, z1):
+            q = beams.cross_section(zz, rows=start + owner_beam)  # (n, 3, 2)
+            corners.append(q - zz[:, None, None] * self.shear[None, None, :])
+        corners = np.concatenate(corners, axis=1)  # (n, 6, 2) in sheared coordinates
+        lo = np.floor((corners.min(axis=1) - self.uv_lo) / self.cell).astype(np.int64)
+        hi = np.floor((corners.max(axis=1) - self.uv_lo) / self.cell).astype(np.int64)
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, self.cells - 1)
+        owner, cx, cy = expand_boxes(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
+        keys = (slab[owner] * self.cells[1] + cy) * self.cells[0] + cx
+        return start + owner_beam[owner], keys
+
+    def beam_chunks(self, pair_budget):
+        """Beam ranges whose candidate pairs fit ``pair_budget``, as (beam, cell) lists."""
+        step = max(1, pair_budget // max(4 * self.slabs, 1))
+        for start in range(0, len(self.beams), step):
+            stop = min(start + step, len(self.beams))
+            beam, keys = self._beam_cells(start, stop)
+            lo = np.searchsorted(self.sorted_keys, keys, side="left")
+            hi = np.searchsorted(self.sorted_keys, keys, side="right")
+            counts = hi - lo
+            for a, b in chunks_by_weight(counts, pair_budget):
+                yield beam[a:b], lo[a:b], counts[a:b]
+
+    def candidate_pairs(self, chunk):
+        beam, lo, counts = chunk
+        owner, rank = expand_ranges(counts)
+        return beam[owner], self.order[lo[owner] + rank]
+
+
+
+def _best_cell_size(beam_size, beam_count, point_count, extent):
+    """Cell edge (m) minimising the binning work: (beam, cell) keys plus candidate pairs.
+
+    A beam of footprint ``beam_size`` covers ≈ (size/c + 1)² cells of edge c, each
+    holding ≈ ρc² points (ρ points per m² of sheared area).
+    """
+    area = max(float(np.prod(np.maximum(extent, beam_size))), 1e-18)
+    density = point_count / area
+    sizes = max(beam_size, 1e-9) * np.array([0.25, 0.5, 1.0, 2.0, 4.0, 8.0])
+    cost = beam_count * (beam_size / sizes + 1.0) ** 2 * (1.0 + 3.0 * density * sizes**2)
+    return float(sizes[np.argmin(cost)])

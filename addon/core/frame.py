@@ -1,0 +1,54 @@
+"""The water's local frame: origin at the water's centre, +z along its mean normal.
+
+Everything downstream (beams, receivers, GPU buffers) lives in this frame, so
+float32 keeps sub-millimetre precision even for a lake far from the world origin.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class WaterFrame:
+    """Rigid transform world ↔ water-local. ``rotation`` rows are the local axes in world."""
+
+    origin: np.ndarray  # (3,) world position of the local origin, m
+    rotation: np.ndarray  # (3, 3) orthonormal; local = rotation @ (world - origin)
+
+    @classmethod
+    def identity(cls):
+        return cls(np.zeros(3), np.eye(3))
+
+    @classmethod
+    def from_water(cls, world_vertices, world_area_vectors):
+        """Frame centred on the water's bounding box, +z along its area-weighted normal.
+
+        Horizontal water (mean normal ≈ world +z) keeps the world axes exactly, so
+        local heights are world heights minus a constant.
+        """
+        lo, hi = world_vertices.min(axis=0), world_vertices.max(axis=0)
+        origin = 0.5 * (lo + hi)
+        up = world_area_vectors.sum(axis=0)
+        norm = np.linalg.norm(up)
+        up = np.array([0.0, 0.0, 1.0]) if norm <= 0.0 else up / norm
+        if up[2] < 0.0:
+            up = -up
+        if up[2] > 1.0 - 1e-9:
+            return cls(origin, np.eye(3))
+        x_axis = np.cross([0.0, 1.0, 0.0], up)
+        x_axis /= np.linalg.norm(x_axis)
+        y_axis = np.cross(up, x_axis)
+        return cls(origin, np.stack([x_axis, y_axis, up]))
+
+    def points_to_local(self, points):
+        return (np.asarray(points, dtype=np.float64) - self.origin) @ self.rotation.T
+
+    def vectors_to_local(self, vectors):
+        return np.asarray(vectors, dtype=np.float64) @ self.rotation.T
+
+    def points_to_world(self, points):
+        return np.asarray(points, dtype=np.float64) @ self.rotation + self.origin
+
+    def vectors_to_world(self, vectors):
+        return np.asarray(vectors, dtype=np.float64) @ self.rotation
