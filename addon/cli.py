@@ -1,17 +1,98 @@
-"""``blender --command caustic_volumes …``: argument parsing and exit codes only."""
+"""``blender --command caustic_volumes …``: argument parsing and exit codes only.
 
+Exit codes: 0 success, 1 bad input or a failed frame (a message names the object
+and the problem), 2 bad command-line usage.
+"""
+
+import argparse
+import os
+import re
 import sys
 
 import bpy
+
+from .core.errors import CausticInputError
 
 CLI_ID = "caustic_volumes"
 _handle = None
 
 
+class UsageError(Exception):
+    """A command-line mistake; argparse would otherwise call sys.exit."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser():
+    parser = _Parser(prog=f"blender --command {CLI_ID}",
+                     description="Bake refractive water caustics (see the README).")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    bake = commands.add_parser("bake", help="bake caustic irradiance textures in UV space")
+    bake.add_argument("scene", metavar="SCENE.blend")
+    bake.add_argument("--frames", required=True, type=parse_frames, metavar="A-B")
+    bake.add_argument("--out", required=True, metavar="DIR")
+    bake.add_argument("--water", metavar="NAME")
+    bake.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
+    bake.add_argument("--light", metavar="NAME")
+    bake.add_argument("--resolution", type=int, default=512, metavar="PX")
+    bake.add_argument("--backend", choices=("cpu", "gpu"), default="cpu")
+    bake.add_argument("--mode", choices=("vector", "intensity"), default="vector")
+    bake.add_argument("--ior", type=float, default=None)
+    bake.add_argument("--no-previews", dest="previews", action="store_false",
+                      help="skip the PNG previews beside the EXR files")
+    return parser
+
+
+def parse_frames(text):
+    """'A-B' or 'A' (negative frames allowed) → (A, B)."""
+    match = re.fullmatch(r"\s*(-?\d+)\s*(?:-\s*(-?\d+)\s*)?", text)
+    if not match:
+        raise argparse.ArgumentTypeError(f"frames must look like 1-250 or 7, got {text!r}")
+    first = int(match.group(1))
+    return first, int(match.group(2)) if match.group(2) is not None else first
+
+
 def main(argv):
-    """Run one subcommand; returns the process exit code (0 on success)."""
-    print("caustic_volumes: not implemented yet", argv, file=sys.stderr)
+    """Run one subcommand; returns the process exit code."""
+    try:
+        args = build_parser().parse_args(list(argv))
+    except UsageError as error:
+        print(error, file=sys.stderr)
+        return 2
+    try:
+        if args.command == "bake":
+            return _bake(args)
+    except CausticInputError as error:
+        print(f"caustic_volumes: error: {error}", file=sys.stderr)
+        return 1
     return 2
+
+
+def _bake(args):
+    from .bake import BakeSettings, bake
+
+    _open_blend(args.scene)
+    settings = BakeSettings(frames=args.frames, out_dir=os.path.abspath(args.out), water=args.water,
+                            receivers=args.receivers, light=args.light, resolution=args.resolution,
+                            backend=args.backend, mode=args.mode, ior=args.ior, previews=args.previews)
+    report = bake(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
+    seconds = [f["seconds"] for f in report.frames]
+    print(f"caustic_volumes: baked {len(report.frames)} frame(s) of {len(report.receivers)} receiver(s) "
+          f"({', '.join(report.receivers)}) lit by {report.light} through {report.water}; "
+          f"{sum(seconds) / max(len(seconds), 1):.2f} s per frame; output in {settings.out_dir}")
+    return 0
+
+
+def _open_blend(path):
+    if not os.path.isfile(path):
+        raise CausticInputError(f"scene file '{path}' does not exist")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
+    except RuntimeError as error:
+        raise CausticInputError(f"cannot open scene file '{path}': {error}") from None
 
 
 def register():

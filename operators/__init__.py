@@ -1,9 +1,15 @@
 """Blender operators: thin wrappers that read properties, call the pipeline, report."""
 
+from . import bake
+
+_modules = (bake,)
+
 
 def register():
-    pass
+    for module in _modules:
+        module.register()
 
 
 def unregister():
-    pass
+    for module in reversed(_modules):
+        module.unregister()

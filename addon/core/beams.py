@@ -6,7 +6,7 @@ qᵢ(z) = pᵢ + dᵢ·(z − pᵢ.z)/dᵢ.z, so its horizontal flux density the
 H(z) = Φ / |a(z)| (W/m²), a(z) the signed area of that cross-section.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +36,7 @@ class BeamSet:
     colour: np.ndarray
     vertex_ids: np.ndarray
     flat_direction: np.ndarray
+    _surface_area: np.ndarray = field(default=None, repr=False, compare=False)
 
     def __len__(self):
         return len(self.power)
@@ -53,6 +54,15 @@ class BeamSet:
         z = np.broadcast_to(np.asarray(z, dtype=np.float64), (len(top),))
         t = (z[:, None] - top[:, :, 2]) / dirs[:, :, 2]
         return top[:, :, :2] + dirs[:, :, :2] * t[..., None]
+
+    def surface_area(self):
+        """Area of each beam's water triangle projected on the slicing plane, (M,) m²."""
+        if self._surface_area is None:
+            p = self.top
+            self._surface_area = 0.5 * np.abs(
+                (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
+        return self._surface_area
 
     def subset(self, keep):
         return BeamSet(self.top[keep], self.directions[keep], self.power[keep],

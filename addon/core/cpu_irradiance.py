@@ -8,12 +8,14 @@ cover within each slab. Each candidate pair then gets the exact test of PHYSICS.
 the point's xy inside the cross-section q₀q₁q₂(z) at its own height, below the
 water surface, and
 
-    E = H(z) · max(0, N·(−d)) / |d.z|,   H(z) = Φ / max(|a(z)|, a_min),
+    E = H(z) · max(0, N·(−d)) / |d.z|,   H(z) = Φ / max(|a(z)|, a₀/C),
 
-d the refracted direction interpolated at the point's barycentrics. ``a_min`` is
-the sample's footprint area: a beam focused to less than a texel cannot be
-resolved by it, and its flux is spread over the texel instead (this is what keeps
-focal points finite while conserving energy on average).
+d the refracted direction interpolated at the point's barycentrics, a₀ the area of
+the beam's water triangle projected on the slicing plane. Point samples of Φ/|a|
+are unbiased estimates of a pixel's mean irradiance, but where a beam collapses
+through a focus |a| → 0; the cap C (``MAX_CONCENTRATION``) bounds the flux density
+at C times the beam's own density at the surface, so values stay finite. The
+energy it withholds is measured by the tests (it is tiny for C = 10⁴).
 """
 
 import numpy as np
@@ -24,14 +26,12 @@ VECTOR, INTENSITY = "vector", "intensity"
 MODES = (VECTOR, INTENSITY)
 
 _EDGES = ((1, 2), (2, 0), (0, 1))  # edge opposite corner k: (a, b)
+MAX_CONCENTRATION = 1e4  # C: a beam's flux density is capped at C × its density at the surface
 
 
-def irradiance_at_points(beams, positions, normals, footprint=None, mode=VECTOR,
-                         pair_budget=2_000_000):
+def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=2_000_000):
     """Irradiance (P, 3) RGB, W/m², at ``positions`` (P, 3) with unit ``normals`` (P, 3).
 
-    footprint: (P,) surface area each point stands for, m² (the focal clamp a_min);
-        ``None`` means point samples (a tiny floor only).
     mode: ``vector`` sums flux-scaled light vectors and takes max(0, N·V) (exact on
         walls); ``intensity`` sums H and applies the flat-water direction's cosine.
     pair_budget: candidate (beam, point) pairs processed at once (memory bound).
@@ -43,14 +43,11 @@ def irradiance_at_points(beams, positions, normals, footprint=None, mode=VECTOR,
     count = len(positions)
     light_vectors = np.zeros((count, 3))  # Σ H·(−d)/|d.z| per unit colour
     density = np.zeros(count)  # Σ H per unit colour
-    if footprint is None:
-        footprint = np.zeros(count)
-    a_min = np.maximum(np.asarray(footprint, dtype=np.float64), 1e-30)
     if len(beams) and count:
         grid = _PointGrid(beams, positions)
         for chunk in grid.beam_chunks(pair_budget):
             beam_idx, point_idx = grid.candidate_pairs(chunk)
-            _accumulate(beams, positions, a_min, beam_idx, point_idx, light_vectors, density)
+            _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density)
     colour = np.asarray(beams.colour if len(beams) else np.ones(3), dtype=np.float64)
     if mode == VECTOR:
         cosine = np.maximum(0.0, np.sum(normals * light_vectors, axis=1))
@@ -60,7 +57,7 @@ def irradiance_at_points(beams, positions, normals, footprint=None, mode=VECTOR,
     return (density * flat_cos)[:, None] * colour[None, :]
 
 
-def _accumulate(beams, positions, a_min, beam_idx, point_idx, light_vectors, density):
+def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density):
     """Exact inside test and irradiance for candidate pairs; adds into the sums."""
     top = beams.top[beam_idx]  # (n, 3, 3)
     dirs = beams.directions[beam_idx]
@@ -97,7 +94,7 @@ def _accumulate(beams, positions, a_min, beam_idx, point_idx, light_vectors, den
         bary, top, dirs, x, pidx, keep = bary[below], top[below], dirs[below], x[below], pidx[below], keep[below]
     d = np.einsum("nk,nkj->nj", bary, dirs)
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-    area = np.maximum(0.5 * np.abs(area2[keep]), a_min[pidx])
+    area = np.maximum(0.5 * np.abs(area2[keep]), beams.surface_area()[beam_idx[keep]] / MAX_CONCENTRATION)
     h = beams.power[beam_idx[keep]] / area
     scale = h / np.maximum(-d[:, 2], 1e-6)
     count = len(positions)
@@ -127,7 +124,7 @@ class _PointGrid:
         self.uv_lo = uv[usable].min(axis=0) if usable.any() else np.zeros(2)
         extent = (uv[usable].max(axis=0) - self.uv_lo) if usable.any() else np.zeros(2)
         self.cell = _best_cell_size(size, len(beams), int(usable.sum()), extent)
-        self.slabs = int(np.clip(np.ceil(depth * spread / self.cell), 1, 64))
+        self.slabs = int(np.clip(np.ceil(depth * spread / max(size, self.cell)), 1, 64))
         self.slab_height = max(depth / self.slabs, 1e-12)
         cells = np.maximum(np.ceil(extent / self.cell), 1).astype(np.int64)
         while cells.prod() * self.slabs > 1 << 26:  # keep cell ids and memory sane
@@ -138,6 +135,7 @@ class _PointGrid:
         slab = self._slab_of(z)
         keys = (slab * cells[1] + cy) * cells[0] + cx
         keys[~usable] = -1
+        self.occupied_slabs = np.unique(slab[usable])
         order = np.argsort(keys, kind="stable")
         self.sorted_keys = keys[order]
         self.order = order
@@ -156,33 +154,33 @@ class _PointGrid:
         return np.clip(s, 0, self.slabs - 1)
 
     def _beam_cells(self, start, stop):
-        """(beam index, cell key) for beams[start:stop] over every slab they reach."""
-        beams = self.beams
-        n = stop - start
-        owner_beam, slab = expand_ranges(np.full(n, self.slabs))
-        z0 = self.z_lo + slab * self.slab_height
-        z1 = z0 + self.slab_height
-        top = beams.top[start:stop]
-        beam_top = top[owner_beam, :, 2].max(axis=1)
-        z1 = np.minimum(z1, beam_top)
-        reach = z0 <= z1
-        owner_beam, slab, z0, z1 = owner_beam[reach], slab[reach], z0[reach], z1[reach]
+        """(beam index, cell key) for beams[start:stop] over every occupied slab they reach."""
+        top = self.beams.top[start:stop]
+        dirs = self.beams.directions[start:stop]
+        slabs = self.occupied_slabs
+        z0 = self.z_lo + slabs * self.slab_height  # (K,)
+        beam_top = top[:, :, 2].max(axis=1)  # (n,)
+        z1 = np.minimum(z0[None, :] + self.slab_height, beam_top[:, None])  # (n, K)
         corners = []
-        for zz in (z0, z1):
-            q = beams.cross_section(zz, rows=start + owner_beam)  # (n, 3, 2)
-            corners.append(q - zz[:, None, None] * self.shear[None, None, :])
-        corners = np.concatenate(corners, axis=1)  # (n, 6, 2) in sheared coordinates
-        lo = np.floor((corners.min(axis=1) - self.uv_lo) / self.cell).astype(np.int64)
-        hi = np.floor((corners.max(axis=1) - self.uv_lo) / self.cell).astype(np.int64)
+        for zz in (np.broadcast_to(z0[None, :], z1.shape), z1):
+            t = (zz[:, :, None] - top[:, None, :, 2]) / dirs[:, None, :, 2]  # (n, K, 3)
+            q = top[:, None, :, :2] + dirs[:, None, :, :2] * t[..., None]  # (n, K, 3, 2)
+            corners.append(q - zz[:, :, None, None] * self.shear)
+        corners = np.concatenate(corners, axis=2)  # (n, K, 6, 2) in sheared coordinates
+        lo = np.floor((corners.min(axis=2) - self.uv_lo) / self.cell).astype(np.int64)
+        hi = np.floor((corners.max(axis=2) - self.uv_lo) / self.cell).astype(np.int64)
         lo = np.maximum(lo, 0)
         hi = np.minimum(hi, self.cells - 1)
+        hi[z1 < z0[None, :]] = -1  # slabs above the beam's top: nothing
+        beam, slab = np.meshgrid(np.arange(start, stop), slabs, indexing="ij")
+        lo, hi = lo.reshape(-1, 2), hi.reshape(-1, 2)
         owner, cx, cy = expand_boxes(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
-        keys = (slab[owner] * self.cells[1] + cy) * self.cells[0] + cx
-        return start + owner_beam[owner], keys
+        keys = (slab.ravel()[owner] * self.cells[1] + cy) * self.cells[0] + cx
+        return beam.ravel()[owner], keys
 
     def beam_chunks(self, pair_budget):
         """Beam ranges whose candidate pairs fit ``pair_budget``, as (beam, cell) lists."""
-        step = max(1, pair_budget // max(4 * self.slabs, 1))
+        step = max(1, pair_budget // max(16 * len(self.occupied_slabs), 1))
         for start in range(0, len(self.beams), step):
             stop = min(start + step, len(self.beams))
             beam, keys = self._beam_cells(start, stop)

@@ -17,13 +17,11 @@ class TexelSamples:
 
     texel: (K,) flat pixel index j·W + i.
     positions: (K, 3) surface points, m; normals: (K, 3) unit shading normals.
-    footprint: (K,) surface area one texel covers there, m².
     """
 
     texel: np.ndarray
     positions: np.ndarray
     normals: np.ndarray
-    footprint: np.ndarray
 
 
 def rasterize_uv(uv, positions, normals, width, height, budget=4_000_000):
@@ -37,14 +35,13 @@ def rasterize_uv(uv, positions, normals, width, height, budget=4_000_000):
     s = uv * np.array([width, height], dtype=np.float64) - 0.5  # texel-centre units
     area2 = (s[:, 1, 0] - s[:, 0, 0]) * (s[:, 2, 1] - s[:, 0, 1]) - (s[:, 2, 0] - s[:, 0, 0]) * (s[:, 1, 1] - s[:, 0, 1])
     p = np.asarray(positions, dtype=np.float64)
-    world_area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
     valid = np.abs(area2) > 1e-12
     lo = np.maximum(np.ceil(s.min(axis=1)), 0).astype(np.int64)
     hi = np.minimum(np.floor(s.max(axis=1)), [width - 1, height - 1]).astype(np.int64)
     hi[~valid] = lo[~valid] - 1
     boxes = np.maximum(hi - lo + 1, 0).prod(axis=1)
 
-    texels, pos_out, nrm_out, foot_out = [], [], [], []
+    texels, pos_out, nrm_out = [], [], []
     for start, stop in chunks_by_weight(boxes, budget):
         owner, ix, iy = expand_boxes(lo[start:stop, 0], lo[start:stop, 1], hi[start:stop, 0], hi[start:stop, 1])
         tri = start + owner
@@ -61,11 +58,9 @@ def rasterize_uv(uv, positions, normals, width, height, budget=4_000_000):
         pos_out.append(np.einsum("nk,nkj->nj", bary, p[tri]))
         n = np.einsum("nk,nkj->nj", bary, np.asarray(normals, dtype=np.float64)[tri])
         nrm_out.append(n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300))
-        foot_out.append(world_area[tri] / (0.5 * np.abs(area2[tri])))
     if not texels:
         empty = np.zeros((0, 3))
-        return TexelSamples(np.zeros(0, np.int64), empty, empty.copy(), np.zeros(0))
+        return TexelSamples(np.zeros(0, np.int64), empty, empty.copy())
     texel = np.concatenate(texels)
     texel, first = np.unique(texel, return_index=True)
-    return TexelSamples(texel, np.concatenate(pos_out)[first], np.concatenate(nrm_out)[first],
-                        np.concatenate(foot_out)[first])
+    return TexelSamples(texel, np.concatenate(pos_out)[first], np.concatenate(nrm_out)[first])

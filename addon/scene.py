@@ -1,0 +1,266 @@
+"""The only place that reads Blender data: roles, evaluated meshes, the light.
+
+Everything leaves here as numpy arrays in the water's local frame (``SceneData``),
+checked, with errors that name the object and the problem.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.errors import CausticInputError
+from .core.frame import WaterFrame
+from .core.lights import Light
+from .core.mesh import require_finite, triangle_area_vectors
+from .props import object_role
+
+LIGHT_KINDS = ("SUN", "POINT", "SPOT")
+
+
+@dataclass
+class WaterMesh:
+    """The triangulated water surface: vertices (V, 3) m, triangles (T, 3), normals (V, 3)."""
+
+    name: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    normals: np.ndarray
+
+
+@dataclass
+class ReceiverMesh:
+    """A receiver's triangles as corners: uv (T, 3, 2), positions (T, 3, 3) m, normals (T, 3, 3)."""
+
+    name: str
+    uv: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+
+
+@dataclass
+class SceneData:
+    """One frame of the scene in the water frame, ready for the core."""
+
+    frame: WaterFrame
+    water: WaterMesh
+    receivers: list
+    light: Light
+    light_name: str
+    ior: float
+    warnings: list = field(default_factory=list)
+
+
+@dataclass
+class Roles:
+    """Which Blender objects play which part; ``warnings`` says what auto-detection skipped."""
+
+    water: object
+    receivers: list
+    light: object
+    warnings: list = field(default_factory=list)
+
+
+def resolve_roles(scene, water=None, receivers=None, light=None):
+    """Find the water, receivers and light of ``scene``.
+
+    Explicit names win; then the objects' Caustic Role; then auto-detection: the
+    water is the one mesh whose name contains "water"; the light is the scene's
+    light setting or its only sun/point/spot light; receivers are the other
+    renderable meshes that reach below the water's highest point, and have UVs.
+    """
+    objects = [obj for obj in scene.objects if not obj.hide_render]
+    water_obj = _pick_water(scene, objects, water)
+    light_obj = _pick_light(scene, objects, light)
+    receiver_objs, warnings = _pick_receivers(scene, objects, water_obj, receivers)
+    return Roles(water_obj, receiver_objs, light_obj, warnings)
+
+
+def _named(scene, name, what):
+    obj = scene.objects.get(name)
+    if obj is None:
+        raise CausticInputError(f"no object of that name in scene '{scene.name}' (given as {what})", name)
+    return obj
+
+
+def _pick_water(scene, objects, name):
+    if name:
+        obj = _named(scene, name, "the water")
+    else:
+        tagged = [o for o in objects if object_role(o) == "WATER"]
+        if not tagged:
+            tagged = [o for o in objects if o.type == "MESH" and "water" in o.name.lower()
+                      and object_role(o) == "AUTO"]
+        if not tagged:
+            raise CausticInputError(
+                "no water found: set an object's Caustic Role to Water, name a mesh 'Water', or pass --water")
+        if len(tagged) > 1:
+            names = ", ".join(sorted(o.name for o in tagged))
+            raise CausticInputError(f"two or more water candidates ({names}): pick one with --water or a Caustic Role")
+        obj = tagged[0]
+    if obj.type != "MESH":
+        raise CausticInputError(f"the water must be a mesh, not {obj.type.lower()}", obj.name)
+    return obj
+
+
+def _pick_light(scene, objects, name):
+    setting = getattr(getattr(scene, "caustic_volumes", None), "light", None)
+    if name:
+        obj = _named(scene, name, "the light")
+    elif setting is not None:
+        obj = setting
+    else:
+        lights = [o for o in objects if o.type == "LIGHT" and o.data.type in LIGHT_KINDS]
+        if not lights:
+            raise CausticInputError("no light: add a sun, point or spot light, or pass --light")
+        if len(lights) > 1:
+            names = ", ".join(sorted(o.name for o in lights))
+            raise CausticInputError(f"two or more lights ({names}): pick one with --light")
+        obj = lights[0]
+    if obj.type != "LIGHT":
+        raise CausticInputError(f"the light must be a light object, not {obj.type.lower()}", obj.name)
+    if obj.data.type not in LIGHT_KINDS:
+        raise CausticInputError(f"{obj.data.type.lower()} lights are not supported; use a sun, point or spot", obj.name)
+    return obj
+
+
+def _pick_receivers(scene, objects, water_obj, names):
+    warnings = []
+    if names:
+        chosen = [_named(scene, n, "a receiver") for n in names]
+    else:
+        chosen = [o for o in objects if object_role(o) == "RECEIVER"]
+    explicit = bool(chosen)
+    if not explicit:
+        water_top = max((water_obj.matrix_world @ _vec(c))[2] for c in water_obj.bound_box)
+        for obj in objects:
+            if obj is water_obj or obj.type != "MESH" or object_role(obj) != "AUTO":
+                continue
+            lowest = min((obj.matrix_world @ _vec(c))[2] for c in obj.bound_box)
+            if lowest >= water_top:
+                continue  # above the water: an occluder, not a receiver
+            if not obj.data.uv_layers:
+                warnings.append(f"{obj.name}: skipped, it has no UV map to bake into")
+                continue
+            chosen.append(obj)
+        if not chosen:
+            raise CausticInputError("no receivers: no mesh with UVs below the water; pass --receivers")
+    for obj in chosen:
+        if obj is water_obj:
+            raise CausticInputError("the water cannot also be a receiver", obj.name)
+        if obj.type != "MESH":
+            raise CausticInputError(f"a receiver must be a mesh, not {obj.type.lower()}", obj.name)
+        if explicit and not obj.data.uv_layers:
+            raise CausticInputError("receiver has no UV map to bake into (add one: UV > Unwrap)", obj.name)
+    return chosen, warnings
+
+
+def _vec(corner):
+    from mathutils import Vector
+
+    return Vector(corner)
+
+
+def read_scene(depsgraph, roles, ior):
+    """Evaluate the roles' objects at the depsgraph's frame into a ``SceneData``."""
+    if not np.isfinite(ior) or ior < 1.0:
+        raise CausticInputError(f"water IOR must be a finite number ≥ 1, got {ior}")
+    water_world, water_tris, water_normals_world = _read_water(depsgraph, roles.water)
+    frame = WaterFrame.from_water(water_world, triangle_area_vectors(water_world, water_tris))
+    water = WaterMesh(roles.water.name, frame.points_to_local(water_world), water_tris,
+                      _unit(frame.vectors_to_local(water_normals_world)))
+    receivers = [_read_receiver(depsgraph, obj, frame) for obj in roles.receivers]
+    light = _read_light(roles.light).to_frame(frame)
+    data = SceneData(frame, water, receivers, light, roles.light.name, float(ior), list(roles.warnings))
+    if light.kind == "SUN" and light.direction[2] >= 0.0:
+        data.warnings.append(f"{roles.light.name}: the sun is at or below the water's horizon, so no light enters the water")
+    return data
+
+
+def _evaluated_mesh(depsgraph, obj):
+    """(world matrix (4, 4), evaluated mesh, evaluated object); call ``to_mesh_clear`` after."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    mesh.calc_loop_triangles()
+    matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+    require_finite(obj.name, "the object's transform", matrix)
+    return matrix, mesh, evaluated
+
+
+def _read_vectors(collection, attribute, count, width=3):
+    out = np.empty(count * width, dtype=np.float32)
+    collection.foreach_get(attribute, out)
+    return out.reshape(count, width).astype(np.float64)
+
+
+def _read_water(depsgraph, obj):
+    matrix, mesh, evaluated = _evaluated_mesh(depsgraph, obj)
+    try:
+        if len(mesh.loop_triangles) == 0:
+            raise CausticInputError("the water mesh has no faces", obj.name)
+        local = _read_vectors(mesh.vertices, "co", len(mesh.vertices))
+        normals = _read_vectors(mesh.vertex_normals, "vector", len(mesh.vertices))
+        tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tris)
+    finally:
+        evaluated.to_mesh_clear()
+    require_finite(obj.name, "the water's vertex coordinates", local)
+    world = local @ matrix[:3, :3].T + matrix[:3, 3]
+    require_finite(obj.name, "the water's world coordinates", world)
+    normals_world = normals @ np.linalg.inv(matrix[:3, :3])
+    used = np.unique(tris)  # loose vertices play no part
+    tris = np.searchsorted(used, tris.reshape(-1, 3)).astype(np.int64)
+    return world[used], tris, _unit(normals_world[used])
+
+
+def _read_receiver(depsgraph, obj, frame):
+    matrix, mesh, evaluated = _evaluated_mesh(depsgraph, obj)
+    try:
+        count = len(mesh.loop_triangles)
+        if count == 0:
+            raise CausticInputError("the receiver mesh has no faces", obj.name)
+        if mesh.uv_layers.active is None:
+            raise CausticInputError("receiver has no UV map to bake into (add one: UV > Unwrap)", obj.name)
+        local = _read_vectors(mesh.vertices, "co", len(mesh.vertices))
+        corner_normals = _read_vectors(mesh.corner_normals, "vector", len(mesh.corner_normals))
+        uv = _read_vectors(mesh.uv_layers.active.uv, "vector", len(mesh.loops), width=2)
+        verts = np.empty(count * 3, dtype=np.int32)
+        loops = np.empty(count * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", verts)
+        mesh.loop_triangles.foreach_get("loops", loops)
+    finally:
+        evaluated.to_mesh_clear()
+    require_finite(obj.name, "the receiver's vertex coordinates", local)
+    require_finite(obj.name, "the receiver's UV coordinates", uv)
+    world = local @ matrix[:3, :3].T + matrix[:3, 3]
+    require_finite(obj.name, "the receiver's world coordinates", world)
+    normals_world = corner_normals @ np.linalg.inv(matrix[:3, :3])
+    positions = frame.points_to_local(world[verts]).reshape(count, 3, 3)
+    normals = _unit(frame.vectors_to_local(normals_world[loops])).reshape(count, 3, 3)
+    return ReceiverMesh(obj.name, uv[loops].reshape(count, 3, 2), positions, normals)
+
+
+def _read_light(obj):
+    """The light in world coordinates, converted as documented in ``core.lights``."""
+    data = obj.data
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    require_finite(obj.name, "the light's transform", matrix)
+    colour = np.array(data.color, dtype=np.float64)
+    if getattr(data, "use_temperature", False):
+        colour = colour * np.array(data.temperature_color, dtype=np.float64)
+    strength = float(data.energy) * 2.0 ** float(getattr(data, "exposure", 0.0))
+    if not np.isfinite(strength) or strength < 0.0:
+        raise CausticInputError(f"the light's strength must be a finite number ≥ 0, got {strength}", obj.name)
+    direction = -_unit(matrix[:3, 2])
+    position = matrix[:3, 3]
+    if data.type == "SUN":
+        return Light("SUN", colour, strength, direction=direction)
+    if data.type == "POINT":
+        return Light("POINT", colour, strength, position=position)
+    return Light("SPOT", colour, strength, direction=direction, position=position,
+                 spot_size=float(data.spot_size), spot_blend=float(data.spot_blend))
+
+
+def _unit(vectors):
+    vectors = np.asarray(vectors, dtype=np.float64)
+    length = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    return np.divide(vectors, length, out=np.zeros_like(vectors), where=length > 0)

@@ -1,0 +1,61 @@
+"""CAUSTICS_OT_bake: bake the scene's frame range into the output folder."""
+
+import bpy
+
+from ..addon.core.errors import CausticInputError
+
+
+class CAUSTICS_OT_bake(bpy.types.Operator):
+    """Bake caustic irradiance textures for the scene's frame range"""
+
+    bl_idname = "caustics.bake"
+    bl_label = "Bake Caustics"
+    bl_options = {"REGISTER"}
+
+    current_frame_only: bpy.props.BoolProperty(name="Current Frame Only", default=False)
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene is None or getattr(context.scene, "caustic_volumes", None) is None:
+            cls.poll_message_set("No scene with Caustic Volumes settings")
+            return False
+        return True
+
+    def execute(self, context):
+        from ..addon.bake import BakeSettings, bake
+
+        scene = context.scene
+        props = scene.caustic_volumes
+        frames = ((scene.frame_current,) * 2 if self.current_frame_only
+                  else (scene.frame_start, scene.frame_end))
+        settings = BakeSettings(frames=frames, out_dir=bpy.path.abspath(props.output_dir),
+                                light=props.light.name if props.light else None,
+                                resolution=props.resolution, ior=props.ior)
+        window_manager = context.window_manager
+        window_manager.progress_begin(0, frames[1] - frames[0] + 1)
+        done = []
+
+        def log(line):
+            if line.startswith("frame "):
+                done.append(line)
+                window_manager.progress_update(len(done))
+            print(f"Caustic Volumes: {line}")
+
+        try:
+            report = bake(context, settings, log=log)
+        except CausticInputError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        except OSError as error:
+            self.report({"ERROR"}, f"Could not write the bake: {error}")
+            return {"CANCELLED"}
+        finally:
+            window_manager.progress_end()
+        for warning in report.warnings:
+            self.report({"WARNING"}, warning)
+        self.report({"INFO"}, f"Baked {len(report.frames)} frame(s) into {settings.out_dir}")
+        return {"FINISHED"}
+
+
+_classes = (CAUSTICS_OT_bake,)
+register, unregister = bpy.utils.register_classes_factory(_classes)
