@@ -5,7 +5,8 @@ Output layout (the ``bake`` command's contract):
     DIR/<receiver>/<frame:04d>.png   8-bit preview (Reinhard-mapped, sRGB)
     DIR/bake.json                    scene, settings, per-frame seconds, beams, warnings
 Each file is written to a temporary name and renamed, and bake.json is rewritten
-after every frame, so a failed frame never spoils the frames already written.
+after every frame, so a failed frame never spoils the frames already written (bake.json
+then records the failure). Input that fails before any frame is done writes nothing.
 """
 
 import json
@@ -54,6 +55,7 @@ class BakeReport:
     receivers: list = field(default_factory=list)
     frames: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    failed: dict = None
 
 
 def check_settings(settings):
@@ -102,8 +104,6 @@ def bake(context, settings, log=print):
         report.backend = "cpu"
     for warning in report.warnings:
         log(f"warning: {warning}")
-    for name in report.receivers:
-        os.makedirs(os.path.join(settings.out_dir, _safe_name(name)), exist_ok=True)
 
     original_frame = scene.frame_current
     try:
@@ -111,19 +111,29 @@ def bake(context, settings, log=print):
         for index, frame in enumerate(range(first, last + 1)):
             started = time.perf_counter()
             scene.frame_set(frame)
-            data = read_scene(context.evaluated_depsgraph_get(), roles, ior)
-            record = bake_frame(data, frame, settings)
+            try:
+                data = read_scene(context.evaluated_depsgraph_get(), roles, ior)
+                record = bake_frame(data, frame, settings)
+            except CausticInputError as error:
+                report.failed = {"frame": frame, "error": str(error)}
+                if report.frames:  # keep the record beside the frames already written
+                    _write_report(settings, report)
+                raise CausticInputError(f"frame {frame}: {error}") from None
             record["seconds"] = round(time.perf_counter() - started, 4)
             for warning in data.warnings[len(roles.warnings):]:
                 log(f"warning: frame {frame}: {warning}")
                 report.warnings.append(f"frame {frame}: {warning}")
             report.frames.append(record)
-            write_text_atomic(os.path.join(settings.out_dir, "bake.json"), json.dumps(asdict(report), indent=2))
+            _write_report(settings, report)
             log(f"frame {frame} ({index + 1}/{last - first + 1}): {record['beams']} beams, "
                 f"{record['seconds']:.2f} s")
     finally:
         scene.frame_set(original_frame)
     return report
+
+
+def _write_report(settings, report):
+    write_text_atomic(os.path.join(settings.out_dir, "bake.json"), json.dumps(asdict(report), indent=2))
 
 
 def bake_frame(data, frame, settings):
@@ -142,6 +152,7 @@ def bake_frame(data, frame, settings):
             raise FloatingPointError(f"{receiver.name}: non-finite irradiance at frame {frame}")
         image = image.reshape(size, size, 3)
         folder = os.path.join(settings.out_dir, _safe_name(receiver.name))
+        os.makedirs(folder, exist_ok=True)
         path = os.path.join(folder, f"{frame:04d}.exr")
         write_exr(path, image)
         if settings.previews:

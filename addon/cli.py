@@ -68,6 +68,9 @@ def main(argv):
     except CausticInputError as error:
         print(f"caustic_volumes: error: {error}", file=sys.stderr)
         return 1
+    except OSError as error:
+        print(f"caustic_volumes: error: could not write the output: {error}", file=sys.stderr)
+        return 1
     return 2
 
 

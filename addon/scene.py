@@ -111,6 +111,10 @@ def _pick_light(scene, objects, name):
     else:
         lights = [o for o in objects if o.type == "LIGHT" and o.data.type in LIGHT_KINDS]
         if not lights:
+            others = sorted(o.name for o in objects if o.type == "LIGHT")
+            if others:
+                raise CausticInputError("area lights are not supported; add a sun, point or spot light",
+                                        ", ".join(others))
             raise CausticInputError("no light: add a sun, point or spot light, or pass --light")
         if len(lights) > 1:
             names = ", ".join(sorted(o.name for o in lights))

@@ -41,4 +41,4 @@ def require_finite(name, what, array):
     array = np.asarray(array)
     if array.size and not np.all(np.isfinite(array)):
         bad = int(np.count_nonzero(~np.isfinite(array)))
-        raise CausticInputError(f"{what} contain {bad} NaN or infinite value(s)", name)
+        raise CausticInputError(f"NaN or infinite values in {what} ({bad} of {array.size})", name)

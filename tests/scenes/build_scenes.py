@@ -107,8 +107,17 @@ def area_light():
     bpy.data.objects["Sun"].data.type = "AREA"
 
 
+def nan_at_frame_2():
+    """Frame 1 is fine; at frame 2 the water's keyed height is NaN."""
+    flat()
+    water = bpy.data.objects["Water"]
+    water.keyframe_insert("location", index=2, frame=1)
+    water.location.z = float("nan")
+    water.keyframe_insert("location", index=2, frame=2)
+
+
 SCENES = {f.__name__: f for f in (flat, no_water, two_waters, no_light, two_lights, water_empty,
-                                  water_no_faces, receiver_no_uv, nan_water, area_light)}
+                                  water_no_faces, receiver_no_uv, nan_water, area_light, nan_at_frame_2)}
 
 
 def main(out_dir):

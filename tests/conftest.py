@@ -1,0 +1,94 @@
+"""Shared test helpers: which Blender to run, ``run_blender()``, and the ``gpu``/``blender`` markers.
+
+``BLENDER`` is ``$BLENDER`` when set (a real Blender), else the launcher that ``./dev setup``
+wrote next to the running venv's Python (``<venv>/bin/blender``, Blender's command line on the
+``bpy`` module with this extension enabled from the source tree).
+"""
+
+import functools
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+# The numpy-only core is importable as ``addon.core`` without Blender.
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))
+VENV_LAUNCHER = Path(sys.executable).parent / "blender"
+BLENDER = os.environ.get("BLENDER") or str(VENV_LAUNCHER)
+USES_REAL_BLENDER = bool(os.environ.get("BLENDER"))
+
+# Keep in-process ``bpy`` (and the launcher) out of the machine's Blender configuration.
+# Must happen before anything imports ``bpy``.
+_DEFAULT_USER_RESOURCES = str(Path(sys.prefix) / "blender_user")
+_SET_USER_RESOURCES = "BLENDER_USER_RESOURCES" not in os.environ
+if _SET_USER_RESOURCES:
+    os.environ["BLENDER_USER_RESOURCES"] = _DEFAULT_USER_RESOURCES
+
+HAS_BPY = importlib.util.find_spec("bpy") is not None
+
+
+def run_blender(*args, env=None, timeout=600, cwd=None, check=False):
+    """Run ``BLENDER *args`` and return the ``CompletedProcess`` (text, stdout/stderr captured).
+
+    ``env`` entries are added to (not replacing) the current environment; a value of ``None``
+    removes that variable.
+    """
+    child_env = dict(os.environ)
+    if USES_REAL_BLENDER and _SET_USER_RESOURCES:
+        # The venv's folder is for the bpy module; a real Blender keeps its own configuration.
+        child_env.pop("BLENDER_USER_RESOURCES", None)
+    for key, value in (env or {}).items():
+        if value is None:
+            child_env.pop(key, None)
+        else:
+            child_env[key] = str(value)
+    return subprocess.run(
+        [BLENDER, *map(str, args)],
+        env=child_env,
+        cwd=str(cwd or REPO_ROOT),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=check,
+    )
+
+
+@functools.cache
+def gpu_available():
+    """True when Blender's ``gpu`` module works in background mode in this process (bpy 5.x)."""
+    if not HAS_BPY:
+        return False
+    import bpy  # noqa: F401  (gpu needs bpy initialised)
+    import gpu
+    try:
+        if hasattr(gpu, "init"):
+            gpu.init()
+        gpu.platform.backend_type_get()
+    except (SystemError, RuntimeError):
+        return False
+    return True
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "gpu: needs Blender's gpu module in background mode (bpy 5.x)")
+    config.addinivalue_line("markers", "blender: needs bpy (Blender as a Python module)")
+
+
+def pytest_collection_modifyitems(config, items):
+    needs_bpy = pytest.mark.skip(reason="bpy is not installed in this Python")
+    no_gpu = pytest.mark.skip(reason="Blender's gpu module is unavailable in background mode here")
+    for item in items:
+        wants_gpu = item.get_closest_marker("gpu") is not None
+        if not HAS_BPY and (wants_gpu or item.get_closest_marker("blender") is not None):
+            item.add_marker(needs_bpy)
+        elif wants_gpu and not gpu_available():
+            item.add_marker(no_gpu)
+
+
+def pytest_report_header(config):
+    return "blender: {:s}{:s}".format(BLENDER, " (real Blender)" if USES_REAL_BLENDER else " (bpy launcher)")

@@ -1,0 +1,148 @@
+"""``blender --command caustic_volumes bake``: output contract, analytic values, errors.
+
+Runs Blender as a user would (``$BLENDER`` or the venv's launcher) on scenes built by
+``tests/scenes/build_scenes.py``.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, run_blender
+from test_optics import fresnel_angles
+
+pytestmark = pytest.mark.blender
+
+IOR = 1.333
+SUN_STRENGTH, SUN_TILT, SUN_COLOUR = 2.0, math.radians(30.0), np.array([1.0, 0.9, 0.8])
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scenes")
+    result = run_blender("-b", "--python", REPO_ROOT / "tests/scenes/build_scenes.py", "--", out)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out
+
+
+def bake(scene, out, *extra, frames="1"):
+    return run_blender("--command", "caustic_volumes", "bake", scene, "--frames", frames,
+                       "--out", out, "--resolution", "32", *extra)
+
+
+def read_exr(path):
+    """Pixels (H, W, 3) of an EXR through Blender's own loader (bottom row first)."""
+    import bpy
+
+    image = bpy.data.images.load(str(path))
+    try:
+        width, height = image.size
+        pixels = np.empty(width * height * 4, np.float32)
+        image.pixels.foreach_get(pixels)
+        return pixels.reshape(height, width, 4)[:, :, :3].astype(np.float64)
+    finally:
+        bpy.data.images.remove(image)
+
+
+@pytest.fixture(scope="module")
+def flat_bake(scenes, tmp_path_factory):
+    out = tmp_path_factory.mktemp("flat_bake")
+    result = bake(scenes / "flat.blend", out, frames="1-2")
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out, result
+
+
+def test_flat_water_floor_is_analytic(flat_bake):
+    """Floor under flat water: every texel = S·cos θᵢ·T(θᵢ)·colour within 0.5% (W/m²)."""
+    out, _ = flat_bake
+    t, _ = fresnel_angles(SUN_TILT, IOR)
+    expected = SUN_STRENGTH * math.cos(SUN_TILT) * t * SUN_COLOUR
+    floor = read_exr(out / "Floor" / "0001.exr")
+    assert floor.shape == (32, 32, 3)
+    assert np.allclose(floor, expected, rtol=5e-3)
+
+
+def test_flat_water_wall_is_analytic(flat_bake):
+    """Wall facing the refracted light: E = H·tan θₜ below the water, 0 above (vector mode)."""
+    out, _ = flat_bake
+    t, theta_t = fresnel_angles(SUN_TILT, IOR)
+    h = SUN_STRENGTH * math.cos(SUN_TILT) * t
+    wall = read_exr(out / "Wall" / "0001.exr")
+    # UV v runs up the wall from z = −0.9 to −0.1: all of it is under water and lit.
+    assert np.allclose(wall, h * math.tan(theta_t) * SUN_COLOUR, rtol=5e-3)
+
+
+def test_outputs_and_report(flat_bake):
+    """Each frame writes <receiver>/<frame>.exr and .png; bake.json lists frames, beams, seconds."""
+    out, result = flat_bake
+    for receiver in ("Floor", "Wall"):
+        for frame in ("0001", "0002"):
+            assert (out / receiver / f"{frame}.exr").is_file()
+            assert (out / receiver / f"{frame}.png").is_file()
+    report = json.loads((out / "bake.json").read_text())
+    assert report["water"] == "Water" and report["light"] == "Sun"
+    assert sorted(report["receivers"]) == ["Floor", "Wall"]
+    assert [f["frame"] for f in report["frames"]] == [1, 2]
+    assert all(f["beams"] == 800 and f["seconds"] > 0 for f in report["frames"])
+    assert report["failed"] is None
+    assert "baked 2 frame(s)" in result.stdout
+    assert not [p for p in out.rglob(".tmp-*")]
+
+
+ERRORS = [
+    ("no_water", (), "no water found"),
+    ("two_waters", (), "two or more water candidates (Water, Water.Second)"),
+    ("no_light", (), "no light"),
+    ("two_lights", (), "two or more lights (Sun, Sun.Second)"),
+    ("area_light", (), "Sun: area lights are not supported"),
+    ("water_empty", ("--water", "WaterEmpty"), "WaterEmpty: the water must be a mesh, not empty"),
+    ("water_no_faces", (), "Water: the water mesh has no faces"),
+    ("flat", ("--receivers", "Sun"), "Sun: a receiver must be a mesh, not light"),
+    ("flat", ("--water", "Nope"), "Nope: no object of that name"),
+    ("receiver_no_uv", ("--receivers", "Floor"), "Floor: receiver has no UV map"),
+    ("nan_water", (), "Water: NaN or infinite values in the water's vertex coordinates"),
+    ("flat", ("--frames", "5-3"), "frame range 5-3 is empty"),
+    ("flat", ("--frames", "1-2000000"), "frames 1-2000000 are out of Blender's range"),
+]
+
+
+@pytest.mark.parametrize("scene, extra, message", ERRORS, ids=[f"{e[0]}:{e[2][:24]}" for e in ERRORS])
+def test_bad_input_is_a_clear_error_and_writes_nothing(scenes, tmp_path, scene, extra, message):
+    """Exit code 1, one line naming the object and the problem, no traceback, no files."""
+    out = tmp_path / "out"
+    result = bake(scenes / f"{scene}.blend", out, *extra)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert result.stderr.startswith("caustic_volumes: error: ") and message in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    assert not [p for p in out.rglob("*") if p.is_file()] if out.exists() else True
+
+
+def test_unwritable_output_folder(scenes, tmp_path):
+    """An output path under a regular file cannot be created: exit 1, message names the folder."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = bake(scenes / "flat.blend", blocker / "out")
+    assert result.returncode == 1
+    assert "is not writable" in result.stderr and str(blocker / "out") in result.stderr
+
+
+def test_missing_scene_file_and_usage_errors(tmp_path):
+    """A missing .blend is exit 1 with its path; a malformed option is exit 2 (usage)."""
+    result = bake(tmp_path / "nope.blend", tmp_path / "out")
+    assert result.returncode == 1 and "nope.blend' does not exist" in result.stderr
+    result = bake(tmp_path / "nope.blend", tmp_path / "out", "--frames", "one")
+    assert result.returncode == 2 and "frames must look like" in result.stderr
+
+
+def test_failed_frame_keeps_earlier_frames(scenes, tmp_path):
+    """Frame 2 has a NaN transform: frame 1's files stay, bake.json records the failure."""
+    result = bake(scenes / "nan_at_frame_2.blend", tmp_path, frames="1-3")
+    assert result.returncode == 1
+    assert "frame 2: Water: NaN or infinite values in the object's transform" in result.stderr
+    assert (tmp_path / "Floor" / "0001.exr").is_file()
+    assert not (tmp_path / "Floor" / "0002.exr").exists()
+    report = json.loads((tmp_path / "bake.json").read_text())
+    assert [f["frame"] for f in report["frames"]] == [1]
+    assert report["failed"]["frame"] == 2
