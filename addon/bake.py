@@ -137,30 +137,47 @@ def _write_report(settings, report):
 
 
 def bake_frame(data, frame, settings):
-    """Evaluate one frame's caustics on every receiver and write its images."""
+    """Evaluate one frame's caustics on every receiver and write its images.
+
+    Returns the frame's record for bake.json, with ``timing``: seconds spent building
+    beams, rasterising UVs, evaluating irradiance and writing files.
+    """
+    timing = dict.fromkeys(("beams", "raster", "irradiance", "write"), 0.0)
+    clock = time.perf_counter()
+
+    def lap(part):
+        nonlocal clock
+        now = time.perf_counter()
+        timing[part] += now - clock
+        clock = now
+
     water = data.water
     beams = build_beams(water.vertices, water.triangles, water.normals, data.light, data.ior)
-    size = settings.resolution
     reference = flat_reference_irradiance(beams)
+    lap("beams")
+    size = settings.resolution
     outputs = {}
     for receiver in data.receivers:
         samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, size, size)
+        lap("raster")
         irradiance = irradiance_at_points(beams, samples.positions, samples.normals, settings.mode)
         image = np.zeros((size * size, 3), dtype=np.float64)
         image[samples.texel] = irradiance
         if not np.all(np.isfinite(image)):  # a bug, never bad input: refuse to write it
             raise FloatingPointError(f"{receiver.name}: non-finite irradiance at frame {frame}")
         image = image.reshape(size, size, 3)
+        lap("irradiance")
         folder = os.path.join(settings.out_dir, _safe_name(receiver.name))
         os.makedirs(folder, exist_ok=True)
         path = os.path.join(folder, f"{frame:04d}.exr")
         write_exr(path, image)
         if settings.previews:
             write_png(os.path.join(folder, f"{frame:04d}.png"), preview_rgb8(image, reference))
+        lap("write")
         outputs[receiver.name] = {"exr": path, "texels": int(len(samples.texel)),
                                   "max_irradiance": float(image.max(initial=0.0))}
     return {"frame": frame, "beams": len(beams), "flux_w": float(beams.total_flux.max(initial=0.0)),
-            "receivers": outputs}
+            "receivers": outputs, "timing": {k: round(v, 4) for k, v in timing.items()}}
 
 
 def flat_reference_irradiance(beams):

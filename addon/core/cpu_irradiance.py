@@ -43,18 +43,31 @@ def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=2_0
     count = len(positions)
     light_vectors = np.zeros((count, 3))  # Σ H·(−d)/|d.z| per unit colour
     density = np.zeros(count)  # Σ H per unit colour
+    colour = np.asarray(beams.colour if len(beams) else np.ones(3), dtype=np.float64)
+    flat = -beams.flat_direction if len(beams) else np.array([0.0, 0.0, 1.0])
+    if len(beams) and count:
+        beams = _beams_reaching(beams, positions)
     if len(beams) and count:
         grid = _PointGrid(beams, positions)
         for chunk in grid.beam_chunks(pair_budget):
             beam_idx, point_idx = grid.candidate_pairs(chunk)
             _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density)
-    colour = np.asarray(beams.colour if len(beams) else np.ones(3), dtype=np.float64)
     if mode == VECTOR:
         cosine = np.maximum(0.0, np.sum(normals * light_vectors, axis=1))
         return cosine[:, None] * colour[None, :]
-    flat = -beams.flat_direction if len(beams) else np.array([0.0, 0.0, 1.0])
     flat_cos = np.maximum(0.0, normals @ flat) / max(abs(flat[2]), 1e-6)
     return (density * flat_cos)[:, None] * colour[None, :]
+
+
+def _beams_reaching(beams, positions):
+    """The beams whose bounding box between the points' lowest and highest heights
+    overlaps the points' bounding box (a cheap cull before binning)."""
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    z_top = np.minimum(beams.top[:, :, 2].max(axis=1), hi[2])
+    reach = z_top >= lo[2]
+    corners = np.concatenate([beams.cross_section(lo[2]), beams.cross_section(z_top)], axis=1)
+    reach &= np.all(corners.max(axis=1) >= lo[:2], axis=1) & np.all(corners.min(axis=1) <= hi[:2], axis=1)
+    return beams if reach.all() else beams.subset(reach)
 
 
 def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density):

@@ -1,0 +1,99 @@
+"""Benchmarks: ``./dev bench [bake|accuracy|all] [--frames N] [--resolution PX]``.
+
+bake      CPU bake time per frame on the demo pool scene for 120², 160², 200² water
+          meshes (the paper's sizes), split into scene reading, beams, UV raster,
+          irradiance and file writing; all sizes measured in one run.
+accuracy  error against run time: rel-L1 of the beam method against 10⁷ photons
+          (tests/reference) for water meshes 50² … 400², with the time each took.
+"""
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path[:0] = [REPO, os.path.join(REPO, "tests"), os.path.join(REPO, "examples")]
+
+import numpy as np  # noqa: E402
+
+
+def machine():
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as handle:
+            cpu = next(line.split(":", 1)[1].strip() for line in handle if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
+
+
+def bench_bake(frames, resolution, grids=(120, 160, 200)):
+    import bpy
+    import pool_scene
+
+    from addon.bake import BakeSettings, bake_frame
+    from addon.scene import read_scene, resolve_roles
+
+    print(f"\nCPU bake, demo pool scene, {resolution}² texels per receiver, {frames} frame(s) each, vector mode")
+    print(f"{'water':>8} {'beams':>7} {'texels':>8} {'read':>7} {'beams':>7} {'raster':>7} {'irrad.':>7} "
+          f"{'write':>7} {'total':>7}  (seconds per frame)")
+    out = tempfile.mkdtemp(prefix="cv-bench-")
+    for grid in grids:
+        scene = pool_scene.build(grid)
+        roles = resolve_roles(scene)
+        settings = BakeSettings(frames=(1, frames), out_dir=out, resolution=resolution)
+        parts = np.zeros(5)
+        for frame in range(1, frames + 1):
+            scene.frame_set(frame)
+            started = time.perf_counter()
+            data = read_scene(bpy.context.evaluated_depsgraph_get(), roles, 1.333)
+            read = time.perf_counter() - started
+            record = bake_frame(data, frame, settings)
+            parts += [read, *record["timing"].values()]
+        parts /= frames
+        texels = sum(r["texels"] for r in record["receivers"].values())
+        print(f"{grid:>6}² {record['beams']:>7} {texels:>8} " + " ".join(f"{p:>7.3f}" for p in parts)
+              + f" {parts.sum():>7.3f}")
+
+
+def bench_accuracy(sizes=(50, 100, 200, 400)):
+    from helpers import IOR, field_beams, plane_bin_average, rel_l1, sun
+    from test_beams_vs_photons import EXTENT, FIELD, FLOOR, TO_LIGHT
+
+    from reference.photon_tracer import trace
+
+    print("\nError against run time: floor 0.7 m under three crossing waves (tests/test_beams_vs_photons.py),")
+    print("32×32 bins, each the mean of 4×4 beam samples; reference: 10⁷ stratified photons")
+    t0 = time.perf_counter()
+    reference = trace(FIELD, EXTENT, TO_LIGHT, 1.0, IOR, [FLOOR], 10_000_000, seed=1).irradiance[0]
+    photon_seconds = time.perf_counter() - t0
+    other = trace(FIELD, EXTENT, TO_LIGHT, 1.0, IOR, [FLOOR], 10_000_000, seed=2).irradiance[0]
+    print(f"{'water':>8} {'beams':>8} {'rel-L1':>8} {'seconds':>8}")
+    for n in sizes:
+        t0 = time.perf_counter()
+        beams = field_beams(FIELD, EXTENT, n, sun(TO_LIGHT))
+        values = plane_bin_average(beams, FLOOR)
+        seconds = time.perf_counter() - t0
+        print(f"{n:>6}² {len(beams):>8} {rel_l1(values, reference):>8.4f} {seconds:>8.3f}")
+    print(f"{'photons':>8} {'10⁷':>8} {rel_l1(other, reference):>8.4f} {photon_seconds:>8.3f}"
+          "   (a second photon run with another seed, for the noise floor)")
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(prog="./dev bench")
+    parser.add_argument("what", nargs="?", choices=("bake", "accuracy", "all"), default="all")
+    parser.add_argument("--frames", type=int, default=3)
+    parser.add_argument("--resolution", type=int, default=512)
+    args = parser.parse_args(argv)
+    print(f"machine: {machine()}")
+    if args.what in ("bake", "all"):
+        bench_bake(args.frames, args.resolution)
+    if args.what in ("accuracy", "all"):
+        bench_accuracy()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
