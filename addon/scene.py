@@ -153,7 +153,7 @@ def _pick_receivers(scene, objects, water_obj, names):
             raise CausticInputError("the water cannot also be a receiver", obj.name)
         if obj.type != "MESH":
             raise CausticInputError(f"a receiver must be a mesh, not {obj.type.lower()}", obj.name)
-        if explicit and not obj.data.uv_layers:
+        if explicit and len(obj.data.polygons) and not obj.data.uv_layers:  # no faces: said later
             raise CausticInputError("receiver has no UV map to bake into (add one: UV > Unwrap)", obj.name)
     return chosen, warnings
 

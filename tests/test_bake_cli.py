@@ -102,6 +102,7 @@ ERRORS = [
     ("flat", ("--receivers", "Sun"), "Sun: a receiver must be a mesh, not light"),
     ("flat", ("--water", "Nope"), "Nope: no object of that name"),
     ("receiver_no_uv", ("--receivers", "Floor"), "Floor: receiver has no UV map"),
+    ("receiver_no_faces", ("--receivers", "Floor"), "Floor: the receiver mesh has no faces"),
     ("nan_water", (), "Water: NaN or infinite values in the water's vertex coordinates"),
     ("flat", ("--frames", "5-3"), "frame range 5-3 is empty"),
     ("flat", ("--frames", "1-2000000"), "frames 1-2000000 are out of Blender's range"),

@@ -58,3 +58,36 @@ def test_edges_shared_by_beams_count_once():
     points = np.stack([x.ravel(), y.ravel(), np.full(x.size, -0.5)], axis=1)
     e = irradiance_at_points(beams, points, np.tile([0, 0, 1.0], (len(points), 1)))[:, 0]
     assert np.allclose(e, 1.0, rtol=1e-12)
+
+
+def test_point_light_under_flat_water():
+    """A point lamp of power P at height h over flat water; a floor D below the surface.
+    Straight under the lamp, rays at small angle θ land at R = θ·(h + D/η), so the
+    irradiance there is I·T(0)/(h + D/η)², I = P/(4π) (paraxial optics, independent of
+    the beams); the beams on a fine mesh agree within 0.5%."""
+    from addon.core.lights import Light
+
+    power, h, depth = 100.0, 1.0, 1.5
+    lamp = Light("POINT", np.ones(3), power, position=np.array([0.0, 0.0, h]))
+    beams = field_beams(WaveField.flat(), (-0.5, 0.5, -0.5, 0.5), 101, lamp)
+    points = np.array([[0.0, 0.0, -depth], [0.001, 0.002, -depth]])
+    e = irradiance_at_points(beams, points, np.tile([0, 0, 1.0], (2, 1)))[:, 0]
+    t0 = 1 - ((IOR - 1) / (IOR + 1)) ** 2
+    expected = power / (4 * np.pi) * t0 / (h + depth / IOR) ** 2
+    assert np.allclose(e, expected, rtol=5e-3)
+
+
+def test_spot_light_is_dark_outside_its_cone():
+    """A spot pointing straight down with a 40° cone lights the floor under it like a point
+    lamp of the same power, and nothing where the refracted cone cannot reach."""
+    from addon.core.lights import Light
+
+    spot = Light("SPOT", np.ones(3), 100.0, direction=np.array([0.0, 0.0, -1.0]),
+                 position=np.array([0.0, 0.0, 1.0]), spot_size=np.radians(40.0), spot_blend=0.0)
+    lamp = Light("POINT", np.ones(3), 100.0, position=np.array([0.0, 0.0, 1.0]))
+    points = np.array([[0.0, 0.0, -1.5], [1.9, 0.0, -1.5]])
+    normals = np.tile([0, 0, 1.0], (2, 1))
+    e_spot = irradiance_at_points(field_beams(WaveField.flat(), EXTENT, 81, spot), points, normals)[:, 0]
+    e_lamp = irradiance_at_points(field_beams(WaveField.flat(), EXTENT, 81, lamp), points, normals)[:, 0]
+    assert e_spot[0] == pytest.approx(e_lamp[0], rel=1e-9)
+    assert e_spot[1] == 0.0 and e_lamp[1] > 0.0

@@ -90,6 +90,13 @@ def water_no_faces():
     water.data = mesh
 
 
+def receiver_no_faces():
+    flat()
+    mesh = bpy.data.meshes.new("Points")
+    mesh.from_pydata([(0, 0, -1), (1, 0, -1)], [], [])
+    bpy.data.objects["Floor"].data = mesh
+
+
 def receiver_no_uv():
     flat()
     floor = bpy.data.objects["Floor"].data
@@ -117,7 +124,7 @@ def nan_at_frame_2():
 
 
 SCENES = {f.__name__: f for f in (flat, no_water, two_waters, no_light, two_lights, water_empty,
-                                  water_no_faces, receiver_no_uv, nan_water, area_light, nan_at_frame_2)}
+                                  water_no_faces, receiver_no_faces, receiver_no_uv, nan_water, area_light, nan_at_frame_2)}
 
 
 def main(out_dir):
