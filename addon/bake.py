@@ -21,6 +21,8 @@ from .core.cpu_irradiance import MODES, irradiance_at_points
 from .core.errors import CausticInputError
 from .core.image_io import write_exr, write_png, write_text_atomic
 from .core.uv_raster import rasterize_uv
+from .gpu_backend import gpu_status
+from .gpu_backend.gather import irradiance_at_points_gpu
 from .scene import read_scene, resolve_roles
 
 FRAME_LIMIT = 1_048_574  # Blender's MAXFRAME
@@ -37,7 +39,7 @@ class BakeSettings:
     receivers: list = None
     light: str = None
     resolution: int = 512
-    backend: str = "cpu"
+    backend: str = "gpu"
     mode: str = "vector"
     ior: float = None
     previews: bool = True
@@ -56,6 +58,7 @@ class BakeReport:
     frames: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     failed: dict = None
+    gpu: str = ""
 
 
 def check_settings(settings):
@@ -100,8 +103,12 @@ def bake(context, settings, log=print):
                         water=roles.water.name, light=roles.light.name,
                         receivers=[o.name for o in roles.receivers], warnings=list(roles.warnings))
     if backend == "gpu":
-        report.warnings.append("the GPU backend is not available yet; baked on the CPU")
-        report.backend = "cpu"
+        ok, detail = gpu_status()
+        if ok:
+            report.gpu = detail
+        else:
+            report.warnings.append(f"the GPU backend is unavailable ({detail}); baked on the CPU")
+            report.backend = "cpu"
     for warning in report.warnings:
         log(f"warning: {warning}")
 
@@ -113,7 +120,7 @@ def bake(context, settings, log=print):
             scene.frame_set(frame)
             try:
                 data = read_scene(context.evaluated_depsgraph_get(), roles, ior)
-                record = bake_frame(data, frame, settings)
+                record = bake_frame(data, frame, settings, report.backend)
             except CausticInputError as error:
                 report.failed = {"frame": frame, "error": str(error)}
                 if report.frames:  # keep the record beside the frames already written
@@ -136,8 +143,9 @@ def _write_report(settings, report):
     write_text_atomic(os.path.join(settings.out_dir, "bake.json"), json.dumps(asdict(report), indent=2))
 
 
-def bake_frame(data, frame, settings):
-    """Evaluate one frame's caustics on every receiver and write its images.
+def bake_frame(data, frame, settings, backend="cpu"):
+    """Evaluate one frame's caustics on every receiver (``backend`` cpu or gpu) and
+    write its images.
 
     Returns the frame's record for bake.json, with ``timing``: seconds spent building
     beams, rasterising UVs, evaluating irradiance and writing files.
@@ -160,7 +168,8 @@ def bake_frame(data, frame, settings):
     for receiver in data.receivers:
         samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, size, size)
         lap("raster")
-        irradiance = irradiance_at_points(beams, samples.positions, samples.normals, settings.mode)
+        evaluate = irradiance_at_points_gpu if backend == "gpu" else irradiance_at_points
+        irradiance = evaluate(beams, samples.positions, samples.normals, settings.mode)
         image = np.zeros((size * size, 3), dtype=np.float64)
         image[samples.texel] = irradiance
         if not np.all(np.isfinite(image)):  # a bug, never bad input: refuse to write it

@@ -38,11 +38,27 @@ def build_parser():
     bake.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
     bake.add_argument("--light", metavar="NAME")
     bake.add_argument("--resolution", type=int, default=512, metavar="PX")
-    bake.add_argument("--backend", choices=("cpu", "gpu"), default="cpu")
+    bake.add_argument("--backend", choices=("cpu", "gpu"), default="gpu",
+                      help="gpu (default) where Blender's gpu module can draw, else cpu with a warning")
     bake.add_argument("--mode", choices=("vector", "intensity"), default="vector")
     bake.add_argument("--ior", type=float, default=None)
     bake.add_argument("--no-previews", dest="previews", action="store_false",
                       help="skip the PNG previews beside the EXR files")
+    render = commands.add_parser("render", help="render the caustics seen from a camera (GPU)")
+    render.add_argument("scene", metavar="SCENE.blend")
+    render.add_argument("--camera", required=True, metavar="NAME")
+    render.add_argument("--frame", required=True, type=int, metavar="F")
+    render.add_argument("--out", required=True, metavar="FILE.exr")
+    render.add_argument("--pass", dest="render_pass", choices=("irradiance", "shaded"), default="irradiance")
+    render.add_argument("--width", type=int, metavar="W")
+    render.add_argument("--height", type=int, metavar="H")
+    render.add_argument("--mode", choices=("vector", "intensity"), default="vector")
+    render.add_argument("--ambient", type=float, default=0.0, metavar="K_A",
+                        help="ambient irradiance K_a in W/m² for the shaded pass")
+    render.add_argument("--water", metavar="NAME")
+    render.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
+    render.add_argument("--light", metavar="NAME")
+    render.add_argument("--ior", type=float, default=None)
     return parser
 
 
@@ -65,6 +81,8 @@ def main(argv):
     try:
         if args.command == "bake":
             return _bake(args)
+        if args.command == "render":
+            return _render(args)
     except CausticInputError as error:
         print(f"caustic_volumes: error: {error}", file=sys.stderr)
         return 1
@@ -83,9 +101,28 @@ def _bake(args):
                             backend=args.backend, mode=args.mode, ior=args.ior, previews=args.previews)
     report = bake(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
     seconds = [f["seconds"] for f in report.frames]
-    print(f"caustic_volumes: baked {len(report.frames)} frame(s) of {len(report.receivers)} receiver(s) "
+    print(f"caustic_volumes: baked on the {report.backend.upper()}{f' ({report.gpu})' if report.gpu else ''}: "
+          f"{len(report.frames)} frame(s) of {len(report.receivers)} receiver(s) "
           f"({', '.join(report.receivers)}) lit by {report.light} through {report.water}; "
           f"{sum(seconds) / max(len(seconds), 1):.2f} s per frame; output in {settings.out_dir}")
+    return 0
+
+
+def _render(args):
+    from .render_view import RenderSettings, render
+
+    _open_blend(args.scene)
+    out = os.path.abspath(args.out)
+    folder = os.path.dirname(out)
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as error:
+        raise CausticInputError(f"output folder '{folder}' is not writable: {error.strerror or error}") from None
+    settings = RenderSettings(camera=args.camera, frame=args.frame, out=out, width=args.width, height=args.height,
+                              render_pass=args.render_pass, mode=args.mode, ambient=args.ambient,
+                              water=args.water, receivers=args.receivers, light=args.light, ior=args.ior)
+    render(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
+    print(f"caustic_volumes: wrote {out}")
     return 0
 
 

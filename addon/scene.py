@@ -29,12 +29,14 @@ class WaterMesh:
 
 @dataclass
 class ReceiverMesh:
-    """A receiver's triangles as corners: uv (T, 3, 2), positions (T, 3, 3) m, normals (T, 3, 3)."""
+    """A receiver's triangles as corners: uv (T, 3, 2), positions (T, 3, 3) m, normals (T, 3, 3);
+    albedo (3,) its diffuse reflectance (first material's base colour, else 0.8 grey)."""
 
     name: str
     uv: np.ndarray
     positions: np.ndarray
     normals: np.ndarray
+    albedo: np.ndarray = None
 
 
 @dataclass
@@ -240,7 +242,19 @@ def _read_receiver(depsgraph, obj, frame):
     normals_world = corner_normals @ np.linalg.inv(matrix[:3, :3])
     positions = frame.points_to_local(world[verts]).reshape(count, 3, 3)
     normals = _unit(frame.vectors_to_local(normals_world[loops])).reshape(count, 3, 3)
-    return ReceiverMesh(obj.name, uv[loops].reshape(count, 3, 2), positions, normals)
+    return ReceiverMesh(obj.name, uv[loops].reshape(count, 3, 2), positions, normals, _albedo(obj))
+
+
+def _albedo(obj):
+    """The first material's base colour (Principled BSDF input, else viewport colour), linear RGB."""
+    material = obj.active_material
+    if material is None:
+        return np.full(3, 0.8)
+    tree = material.node_tree if getattr(material, "use_nodes", False) else None
+    for node in tree.nodes if tree is not None else ():
+        if node.type == "BSDF_PRINCIPLED":
+            return np.array(node.inputs["Base Color"].default_value[:3], dtype=np.float64)
+    return np.array(material.diffuse_color[:3], dtype=np.float64)
 
 
 def _read_light(obj):

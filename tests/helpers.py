@@ -28,7 +28,7 @@ def field_beams(field, extent, n, light, ior=IOR):
     return build_beams(vertices, triangles, vertex_normals(vertices, triangles), light, ior)
 
 
-def plane_bin_average(beams, plane, sub=4, mode="vector"):
+def plane_bin_average(beams, plane, sub=4, mode="vector", evaluate=irradiance_at_points):
     """Beam irradiance averaged over each bin of a reference ``Plane`` (nv, nu), W/m².
 
     Each bin is sampled at sub×sub points whose footprints tile it, so the average is
@@ -41,7 +41,7 @@ def plane_bin_average(beams, plane, sub=4, mode="vector"):
     points = (np.asarray(plane.origin, float)[None, :] + uu.reshape(-1, 1) * np.asarray(plane.u_axis, float)
               + vv.reshape(-1, 1) * np.asarray(plane.v_axis, float))
     normals = np.broadcast_to(plane.normal, points.shape)
-    e = irradiance_at_points(beams, points, normals, mode)[:, 0]
+    e = evaluate(beams, points, normals, mode)[:, 0]
     return e.reshape(nv, sub, nu, sub).mean(axis=(1, 3))
 
 

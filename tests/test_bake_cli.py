@@ -147,3 +147,67 @@ def test_failed_frame_keeps_earlier_frames(scenes, tmp_path):
     report = json.loads((tmp_path / "bake.json").read_text())
     assert [f["frame"] for f in report["frames"]] == [1]
     assert report["failed"]["frame"] == 2
+
+
+@pytest.mark.gpu
+def test_gpu_and_cpu_bakes_agree_on_the_demo_pool(tmp_path):
+    """The demo pool (animated Ocean waves, 7 receivers) baked by both backends: rel-L1 ≤ 1%
+    per receiver (float32 on the GPU against float64; measured ~1e-5)."""
+    scene = tmp_path / "pool.blend"
+    built = run_blender("-b", "--python", REPO_ROOT / "examples/pool_scene.py", "--", "--out", scene, "--grid", "60")
+    assert built.returncode == 0, built.stderr
+    for backend in ("cpu", "gpu"):
+        result = bake(scene, tmp_path / backend, "--backend", backend, "--no-previews")
+        assert result.returncode == 0, result.stderr
+        assert f"baked on the {backend.upper()}" in result.stdout
+    report = json.loads((tmp_path / "gpu" / "bake.json").read_text())
+    assert len(report["receivers"]) == 7
+    for receiver in report["receivers"]:
+        cpu = read_exr(tmp_path / "cpu" / receiver / "0001.exr")
+        gpu = read_exr(tmp_path / "gpu" / receiver / "0001.exr")
+        assert np.abs(gpu - cpu).sum() <= 1e-2 * np.abs(cpu).sum() + 1e-9, receiver
+        assert np.all(np.isfinite(gpu)) and gpu.min() >= 0.0
+
+
+@pytest.mark.gpu
+def test_render_command_writes_both_passes(scenes, tmp_path):
+    """``render`` writes an EXR of the camera's view: flat water gives S·cos θᵢ·T on the floor
+    pixels, and the shaded pass is albedo·(K_a + E)/π (default albedo 0.8)."""
+    camera_scene = tmp_path / "flat_camera.blend"
+    script = ("import bpy, math; c = bpy.data.objects.new('Cam', bpy.data.cameras.new('Cam')); "
+              "bpy.context.scene.collection.objects.link(c); c.location = (0, 0, 3); "
+              f"bpy.ops.wm.save_as_mainfile(filepath=r'{camera_scene}')")
+    made = run_blender("-b", scenes / "flat.blend", "--python-expr", script)
+    assert made.returncode == 0, made.stderr
+    outputs = {}
+    for render_pass in ("irradiance", "shaded"):
+        out = tmp_path / f"{render_pass}.exr"
+        result = run_blender("--command", "caustic_volumes", "render", camera_scene, "--camera", "Cam",
+                             "--frame", "1", "--out", out, "--width", "64", "--height", "48",
+                             "--pass", render_pass, "--ambient", "0.5")
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert "beam accumulation" in result.stdout
+        outputs[render_pass] = read_exr(out)
+    t, _ = fresnel_angles(SUN_TILT, IOR)
+    floor = SUN_STRENGTH * math.cos(SUN_TILT) * t * SUN_COLOUR
+    centre = outputs["irradiance"][20:28, 28:36]  # looking straight down at the floor
+    assert np.allclose(centre, floor, rtol=5e-3)
+    assert np.allclose(outputs["shaded"][20:28, 28:36], 0.8 * (0.5 + floor) / math.pi, rtol=5e-3)
+
+
+def test_without_gpu_render_is_a_clear_error_and_bake_falls_back(scenes, tmp_path):
+    """Where the gpu module cannot draw (Blender 4.5 in background), ``render`` exits 1 with
+    a message and ``bake`` falls back to the CPU with a warning; elsewhere it is the GPU."""
+    from conftest import gpu_available
+
+    result = run_blender("--command", "caustic_volumes", "render", scenes / "flat.blend", "--camera", "Sun",
+                         "--frame", "1", "--out", tmp_path / "x.exr")
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    baked = bake(scenes / "flat.blend", tmp_path / "bake")
+    assert baked.returncode == 0
+    if gpu_available():
+        assert "Sun: not a camera but a light" in result.stderr
+        assert "baked on the GPU" in baked.stdout
+    else:
+        assert "render needs the GPU" in result.stderr
+        assert "GPU backend is unavailable" in baked.stdout and "baked on the CPU" in baked.stdout

@@ -18,6 +18,8 @@ at C times the beam's own density at the surface, so values stay finite. The
 energy it withholds is measured by the tests (it is tiny for C = 10⁴).
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .ranges import chunks_by_weight, expand_boxes, expand_ranges
@@ -38,25 +40,79 @@ def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=2_0
     """
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
+    vectors, density = light_sums(beams, positions, pair_budget)
+    return resolve_irradiance(beams, vectors, density, normals, mode)
+
+
+def light_sums(beams, positions, pair_budget=2_000_000):
+    """Per point: V = Σ H·(−d)/|d.z| (P, 3) and Σ H (P,) over the beams containing it,
+    per unit light colour (W/m²)."""
     positions = np.asarray(positions, dtype=np.float64)
-    normals = np.asarray(normals, dtype=np.float64)
     count = len(positions)
-    light_vectors = np.zeros((count, 3))  # Σ H·(−d)/|d.z| per unit colour
-    density = np.zeros(count)  # Σ H per unit colour
-    colour = np.asarray(beams.colour if len(beams) else np.ones(3), dtype=np.float64)
-    flat = -beams.flat_direction if len(beams) else np.array([0.0, 0.0, 1.0])
+    vectors = np.zeros((count, 3))
+    density = np.zeros(count)
     if len(beams) and count:
         beams = _beams_reaching(beams, positions)
     if len(beams) and count:
         grid = _PointGrid(beams, positions)
         for chunk in grid.beam_chunks(pair_budget):
             beam_idx, point_idx = grid.candidate_pairs(chunk)
-            _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density)
+            _accumulate(beams, positions, beam_idx, point_idx, vectors, density)
+    return vectors, density
+
+
+def resolve_irradiance(beams, vectors, density, normals, mode):
+    """RGB irradiance (P, 3) from the light sums, for either accumulation mode."""
+    normals = np.asarray(normals, dtype=np.float64)
+    colour = np.asarray(beams.colour, dtype=np.float64)
     if mode == VECTOR:
-        cosine = np.maximum(0.0, np.sum(normals * light_vectors, axis=1))
+        cosine = np.maximum(0.0, np.sum(normals * vectors, axis=1))
         return cosine[:, None] * colour[None, :]
+    flat = -beams.flat_direction
     flat_cos = np.maximum(0.0, normals @ flat) / max(abs(flat[2]), 1e-6)
     return (density * flat_cos)[:, None] * colour[None, :]
+
+
+@dataclass
+class PointBins:
+    """Candidate beams per receiver point, as CSR lists (for the GPU gather).
+
+    beams: the beams that reach the points' box (indices below refer to it).
+    point_cell: (P,) the cell of each point; cell_start: (C + 1,); cell_beams: (nnz,)
+    so the beams to test for point p are cell_beams[cell_start[c]:cell_start[c + 1]],
+    c = point_cell[p]. The last cell is empty (points above every beam).
+    """
+
+    beams: object
+    point_cell: np.ndarray
+    cell_start: np.ndarray
+    cell_beams: np.ndarray
+
+
+def bin_points(beams, positions, pair_budget=2_000_000):
+    """The candidate lists that ``light_sums`` tests, as ``PointBins``."""
+    positions = np.asarray(positions, dtype=np.float64)
+    beams = _beams_reaching(beams, positions) if len(beams) and len(positions) else beams
+    if not (len(beams) and len(positions)):
+        return PointBins(beams, np.zeros(len(positions), np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64))
+    grid = _PointGrid(beams, positions)
+    occupied = np.unique(grid.sorted_keys[grid.first_usable:])
+    point_keys = np.empty(len(positions), dtype=np.int64)
+    point_keys[grid.order] = grid.sorted_keys
+    point_cell = np.where(point_keys >= 0, np.searchsorted(occupied, point_keys), len(occupied))
+    pair_cells, pair_beams = [], []
+    step = max(1, pair_budget // max(16 * len(grid.occupied_slabs), 1))
+    for start in range(0, len(beams), step):
+        beam, keys = grid._beam_cells(start, min(start + step, len(beams)))
+        slot = np.searchsorted(occupied, keys)
+        hit = (slot < len(occupied)) & (occupied[np.minimum(slot, len(occupied) - 1)] == keys)
+        pair_cells.append(slot[hit])
+        pair_beams.append(beam[hit])
+    cells = np.concatenate(pair_cells)
+    order = np.argsort(cells, kind="stable")
+    counts = np.bincount(cells, minlength=len(occupied) + 1)
+    cell_start = np.concatenate([[0], np.cumsum(counts)])
+    return PointBins(beams, point_cell, cell_start, np.concatenate(pair_beams)[order])
 
 
 def _beams_reaching(beams, positions):

@@ -1,0 +1,37 @@
+"""GPU backend on Blender's ``gpu`` module: G-buffer, beam volumes, UV gather, composite.
+
+Nothing here creates GPU objects at import or register time; every pass builds its
+shaders lazily on first use (``resources``).
+"""
+
+import functools
+
+
+class GPUUnavailable(RuntimeError):
+    """Blender's ``gpu`` module cannot draw here (e.g. Blender < 5.2 in background mode)."""
+
+
+@functools.cache
+def gpu_status():
+    """``(True, renderer)`` when the gpu module can draw here, else ``(False, reason)``."""
+    try:
+        import bpy
+        import gpu
+    except ImportError as error:
+        return False, f"no gpu module ({error})"
+    try:
+        if bpy.app.background and hasattr(gpu, "init"):
+            gpu.init()
+        gpu.types.GPUTexture((1, 1), format="RGBA32F")
+        return True, gpu.platform.renderer_get()
+    except (SystemError, RuntimeError) as error:
+        return False, str(error)
+
+
+def require_gpu():
+    """Raise ``GPUUnavailable`` with the reason when the gpu module cannot draw."""
+    ok, detail = gpu_status()
+    if not ok:
+        raise GPUUnavailable(f"Blender's gpu module is unavailable here: {detail} "
+                             "(background mode needs Blender 5.2 or newer)")
+    return detail

@@ -1,0 +1,162 @@
+"""Screen-space caustics for a view (camera or viewport matrices), the paper's §3.2.
+
+Passes, all in water-local coordinates: (1) receivers' G-buffer (position, shading
+normal, albedo, depth); (2) a depth pre-pass writing each receiver point's depth;
+(3) every beam drawn as a convex proxy volume in one instanced draw call, back faces
+only with depth test GREATER_EQUAL (a back face in front of the point means the point
+is outside), each covered pixel tested exactly in the fragment shader, with additive
+float blending of (H·(−d)/|d.z|, H); (4) a composite resolving ``vector`` or
+``intensity`` irradiance and, for the shaded pass, albedo·(K_a + E)/π.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import resources
+from .packing import pack_beams
+
+
+@dataclass
+class ViewResult:
+    """One rendered view: ``image`` (H, W, 3) float32, bottom row first; ``covered`` (H, W)
+    pixels showing a receiver; G-buffer ``positions``/``normals`` (H, W, 3) when asked;
+    ``timing``: seconds per stage."""
+
+    image: np.ndarray
+    covered: np.ndarray
+    positions: np.ndarray = None
+    normals: np.ndarray = None
+    timing: dict = field(default_factory=dict)
+
+
+def receiver_batch(receivers):
+    """One triangle batch of every receiver (``scene.ReceiverMesh``: positions, normals, uv, albedo)."""
+    import gpu
+
+    pos = np.concatenate([r.positions.reshape(-1, 3) for r in receivers]).astype(np.float32)
+    nrm = np.concatenate([r.normals.reshape(-1, 3) for r in receivers]).astype(np.float32)
+    uv = np.concatenate([r.uv.reshape(-1, 2) for r in receivers]).astype(np.float32)
+    albedo = np.concatenate([np.tile(r.albedo, (r.positions.size // 3, 1)) for r in receivers]).astype(np.float32)
+    fmt = gpu.types.GPUVertFormat()
+    for name, width in (("pos", 3), ("nrm", 3), ("uv", 2), ("albedo", 3)):
+        fmt.attr_add(id=name, comp_type="F32", len=width, fetch_mode="FLOAT")
+    vbo = gpu.types.GPUVertBuf(fmt, len(pos))
+    for name, data in (("pos", pos), ("nrm", nrm), ("uv", uv), ("albedo", albedo)):
+        vbo.attr_fill(name, data)
+    return gpu.types.GPUBatch(type="TRIS", buf=vbo)
+
+
+class _Targets:
+    """The textures and framebuffers of one view size (kept alive together)."""
+
+    def __init__(self, width, height):
+        import gpu
+
+        def rgba():
+            return gpu.types.GPUTexture((width, height), format="RGBA32F")
+
+        self.size = (width, height)
+        self.pos, self.nrm, self.albedo, self.acc, self.out = rgba(), rgba(), rgba(), rgba(), rgba()
+        self.gdepth = gpu.types.GPUTexture((width, height), format="DEPTH_COMPONENT32F")
+        self.bdepth = gpu.types.GPUTexture((width, height), format="DEPTH_COMPONENT32F")
+        self.gbuffer = gpu.types.GPUFrameBuffer(depth_slot=self.gdepth, color_slots=(self.pos, self.nrm, self.albedo))
+        self.beams = gpu.types.GPUFrameBuffer(depth_slot=self.bdepth, color_slots=(self.acc,))
+        self.composite = gpu.types.GPUFrameBuffer(color_slots=(self.out,))
+
+
+def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", shaded=False,
+                ambient=0.0, keep_gbuffer=False, timed=False, depth_cull=True):
+    """Render caustics of ``beams`` on ``receivers`` seen through ``view_proj``.
+
+    view_proj: 4×4 water-local → clip matrix (float64, folded before the cast to float32);
+    eye: (3,) the camera position in water-local coordinates (m).
+    Returns a ``ViewResult``; with ``timed`` every stage is synchronised and timed.
+    """
+    import gpu
+
+    timing = {}
+    targets = _Targets(width, height)
+    clock = [time.perf_counter()]
+
+    def lap(stage):
+        if timed:
+            with targets.composite.bind():
+                targets.composite.read_color(0, 0, 1, 1, 4, 0, "FLOAT")  # wait for the GPU
+            now = time.perf_counter()
+            timing[stage] = now - clock[0]
+            clock[0] = now
+
+    vp = resources.matrix_arg(view_proj)
+    deepest = min(float(r.positions[:, :, 2].min()) for r in receivers) - 1e-3
+    beam_tex = resources.texture(pack_beams(beams, z_bot=np.full(len(beams), deepest))) if len(beams) else None
+    lap("beam upload")
+
+    gbuffer = resources.gbuffer_shader(False)
+    with targets.gbuffer.bind():
+        targets.gbuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+        gpu.state.depth_test_set("LESS_EQUAL")
+        gpu.state.depth_mask_set(True)
+        gpu.state.face_culling_set("NONE")
+        gpu.state.blend_set("NONE")
+        gbuffer.bind()
+        gbuffer.uniform_float("VP", vp)
+        receiver_batch(receivers).draw(gbuffer)
+        gpu.state.depth_test_set("NONE")
+        gpu.state.depth_mask_set(False)
+    lap("G-buffer")
+
+    with targets.beams.bind():
+        targets.beams.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+        if beam_tex is not None and depth_cull:
+            prepass = resources.depth_prepass_shader()
+            gpu.state.color_mask_set(False, False, False, False)
+            gpu.state.depth_test_set("ALWAYS")
+            gpu.state.depth_mask_set(True)
+            prepass.bind()
+            prepass.uniform_float("VP", vp)
+            prepass.uniform_float("eye", tuple(float(v) for v in eye))
+            prepass.uniform_float("bias", 1e-4)
+            prepass.uniform_sampler("gbuf_pos", targets.pos)
+            resources.fullscreen_batch().draw(prepass)
+            gpu.state.color_mask_set(True, True, True, True)
+            gpu.state.depth_mask_set(False)
+        if beam_tex is not None:
+            gpu.state.depth_test_set("GREATER_EQUAL" if depth_cull else "NONE")
+            gpu.state.blend_set("ADDITIVE_PREMULT")  # ONE, ONE on all four channels
+            gpu.state.face_culling_set("FRONT")  # back faces only: one fragment per beam and pixel
+            proxy = resources.beam_proxy_shader()
+            proxy.bind()
+            proxy.uniform_float("VP", vp)
+            proxy.uniform_int("beam_offset", 0)
+            proxy.uniform_float("pad", 1e-4)
+            proxy.uniform_sampler("beams", beam_tex)
+            proxy.uniform_sampler("gbuf_pos", targets.pos)
+            resources.box_batch().draw_instanced(proxy, instance_count=len(beams))
+            gpu.state.face_culling_set("NONE")
+            gpu.state.blend_set("NONE")
+            gpu.state.depth_test_set("NONE")
+    lap("beam accumulation")
+
+    composite = resources.composite_shader(mode == "vector", shaded)
+    with targets.composite.bind():
+        targets.composite.clear(color=(0.0, 0.0, 0.0, 0.0))
+        composite.bind()
+        resources.set_uniform(composite, "float", "colour", tuple(float(c) for c in beams.colour))
+        resources.set_uniform(composite, "float", "flat_to_light", tuple(float(c) for c in -beams.flat_direction))
+        resources.set_uniform(composite, "float", "ambient", float(ambient))
+        composite.uniform_sampler("accum", targets.acc)
+        composite.uniform_sampler("gbuf_nrm", targets.nrm)
+        resources.set_uniform(composite, "sampler", "gbuf_albedo", targets.albedo)
+        resources.fullscreen_batch().draw(composite)
+    lap("composite")
+
+    out = resources.read_texture(targets.out, height, width)
+    nrm = resources.read_texture(targets.nrm, height, width)
+    result = ViewResult(out[:, :, :3].copy(), nrm[:, :, 3] > 0.5, timing=timing)
+    if keep_gbuffer:
+        result.positions = resources.read_texture(targets.pos, height, width)[:, :, :3].copy()
+        result.normals = nrm[:, :, :3].copy()
+    lap("readback")
+    return result

@@ -1,0 +1,91 @@
+"""The ``render`` command: caustics seen from a camera, through the GPU screen passes.
+
+The viewport preview draws with the same ``gpu_backend.screen.render_view``, so the
+two cannot drift apart.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .core.beams import build_beams
+from .core.errors import CausticInputError
+from .core.image_io import write_exr
+from .gpu_backend import GPUUnavailable, require_gpu
+from .gpu_backend.screen import render_view
+from .scene import read_scene, resolve_roles
+
+PASSES = ("irradiance", "shaded")
+
+
+@dataclass
+class RenderSettings:
+    """What to render: one frame of one camera into one EXR."""
+
+    camera: str
+    frame: int
+    out: str
+    width: int = None
+    height: int = None
+    render_pass: str = "irradiance"
+    mode: str = "vector"
+    ambient: float = 0.0  # K_a, W/m² of ambient irradiance (shaded pass)
+    water: str = None
+    receivers: list = None
+    light: str = None
+    ior: float = None
+
+
+def view_matrices(camera, depsgraph, frame, width, height):
+    """(world → clip 4×4, camera position (3,)) in float64 for ``camera`` at that size."""
+    projection = np.array(camera.calc_matrix_camera(depsgraph, x=width, y=height), dtype=np.float64)
+    world = np.array(camera.matrix_world, dtype=np.float64)
+    return projection @ np.linalg.inv(world), world[:3, 3]
+
+
+def local_view(frame, view_proj, eye):
+    """The view folded into the water frame: (local → clip, eye in local), float64."""
+    local_to_world = np.eye(4)
+    local_to_world[:3, :3] = frame.rotation.T
+    local_to_world[:3, 3] = frame.origin
+    return view_proj @ local_to_world, frame.points_to_local(eye)
+
+
+def render(context, settings, log=print):
+    """Render one frame; returns the ``ViewResult`` and writes ``settings.out`` (EXR)."""
+    from .bake import scene_ior
+
+    if settings.render_pass not in PASSES:
+        raise CausticInputError(f"pass must be one of {', '.join(PASSES)}, got {settings.render_pass!r}")
+    try:
+        renderer = require_gpu()
+    except GPUUnavailable as error:
+        raise CausticInputError(f"render needs the GPU: {error}") from None
+    scene = context.scene
+    camera = scene.objects.get(settings.camera)
+    if camera is None:
+        raise CausticInputError("no camera of that name in the scene", settings.camera)
+    if camera.type != "CAMERA":
+        raise CausticInputError(f"not a camera but a {camera.type.lower()}", settings.camera)
+    width = settings.width or int(scene.render.resolution_x * scene.render.resolution_percentage / 100)
+    height = settings.height or int(scene.render.resolution_y * scene.render.resolution_percentage / 100)
+    if not (1 <= width <= 16384 and 1 <= height <= 16384):
+        raise CausticInputError(f"image size must be 1–16384 pixels a side, got {width}×{height}")
+    roles = resolve_roles(scene, settings.water, settings.receivers, settings.light)
+    scene.frame_set(settings.frame)
+    depsgraph = context.evaluated_depsgraph_get()
+    data = read_scene(depsgraph, roles, settings.ior if settings.ior is not None else scene_ior(scene))
+    for warning in data.warnings:
+        log(f"warning: {warning}")
+    beams = build_beams(data.water.vertices, data.water.triangles, data.water.normals, data.light, data.ior)
+    view_proj, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, settings.frame, width, height)
+    view_proj, eye = local_view(data.frame, view_proj, eye)
+    result = render_view(beams, data.receivers, view_proj, eye, width, height, settings.mode,
+                         settings.render_pass == "shaded", settings.ambient, timed=True)
+    if not np.all(np.isfinite(result.image)):  # a bug, never bad input
+        raise FloatingPointError(f"non-finite pixels in the render of frame {settings.frame}")
+    write_exr(settings.out, result.image)
+    stages = ", ".join(f"{name} {seconds * 1000:.0f} ms" for name, seconds in result.timing.items())
+    log(f"rendered {settings.camera} frame {settings.frame} ({width}×{height}, {len(beams)} beams, "
+        f"{settings.render_pass}, {settings.mode}) on {renderer}: {stages}")
+    return result

@@ -1,0 +1,13 @@
+/* Back faces only, so each pixel whose view ray crosses the convex proxy is shaded once
+ * per beam; the exact test decides whether the pixel's receiver point is inside. */
+void main()
+{
+  ivec2 px = ivec2(gl_FragCoord.xy);
+  vec4 p = texelFetch(gbuf_pos, px, 0);
+  if (p.w < 0.5) discard;
+  vec4 t0, t1, t2, t3, t4;
+  fetch_beam(v_beam, t0, t1, t2, t3, t4);
+  vec4 acc = vec4(0.0);
+  if (!beam_accum(t0, t1, t2, t3, t4, p.xyz, acc)) discard;
+  out_acc = acc;
+}

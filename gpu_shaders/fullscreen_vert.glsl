@@ -1,0 +1,2 @@
+/* One triangle covering the whole target. */
+void main() { gl_Position = vec4(pos, 0.0, 1.0); }
