@@ -1,5 +1,7 @@
 """Benchmarks: ``./dev bench [bake|accuracy|all] [--frames N] [--resolution PX]``.
 
+gpu       GPU camera render at 1024×768 (the paper's Table 2 settings) per stage, fps,
+          and the CPU backend at the same pixels (the ratio); GPU vs CPU UV bake
 bake      CPU bake time per frame on the demo pool scene for 120², 160², 200² water
           meshes (the paper's sizes), split into scene reading, beams, UV raster,
           irradiance and file writing; all sizes measured in one run.
@@ -59,6 +61,66 @@ def bench_bake(frames, resolution, grids=(120, 160, 200)):
               + f" {parts.sum():>7.3f}")
 
 
+def bench_gpu(frames, grids=(120, 160, 200), width=1024, height=768):
+    """GPU camera render (the paper's Table 2 settings) against the CPU at the same pixels."""
+    import bpy
+    import pool_scene
+
+    from addon.bake import BakeSettings, bake_frame
+    from addon.core.beams import build_beams
+    from addon.core.cpu_irradiance import irradiance_at_points
+    from addon.gpu_backend import gpu_status
+    from addon.gpu_backend.screen import render_view
+    from addon.render_view import local_view, view_matrices
+    from addon.scene import read_scene, resolve_roles
+
+    ok, renderer = gpu_status()
+    if not ok:
+        print(f"\nGPU benchmark skipped: {renderer}")
+        return
+    print(f"\nGPU camera render on {renderer}, demo pool, {width}×{height}, vector mode, "
+          f"mean of {frames} frame(s); CPU = the CPU backend at the same G-buffer points")
+    print(f"{'water':>8} {'beams':>7} {'upload':>7} {'gbuffer':>7} {'beams':>7} {'compos.':>7} {'readb.':>7} "
+          f"{'GPU s':>7} {'fps':>6} {'CPU s':>7} {'CPU/GPU':>7}")
+    for grid in grids:
+        scene = pool_scene.build(grid)
+        roles = resolve_roles(scene)
+        camera = scene.objects["Camera"]
+        totals, cpu_seconds = {}, 0.0
+        for frame in range(1, frames + 1):
+            scene.frame_set(frame)
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            data = read_scene(depsgraph, roles, 1.333)
+            beams = build_beams(data.water.vertices, data.water.triangles, data.water.normals, data.light, data.ior)
+            vp, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, frame, width, height)
+            vp, eye = local_view(data.frame, vp, eye)
+            result = render_view(beams, data.receivers, vp, eye, width, height, keep_gbuffer=True, timed=True)
+            for stage, seconds in result.timing.items():
+                totals[stage] = totals.get(stage, 0.0) + seconds / frames
+            started = time.perf_counter()
+            irradiance_at_points(beams, result.positions[result.covered], result.normals[result.covered])
+            cpu_seconds += (time.perf_counter() - started) / frames
+        gpu_seconds = sum(totals.values())
+        print(f"{grid:>6}² {len(beams):>7} " + " ".join(f"{totals[k]:>7.3f}" for k in
+              ("beam upload", "G-buffer", "beam accumulation", "composite", "readback"))
+              + f" {gpu_seconds:>7.3f} {1 / gpu_seconds:>6.2f} {cpu_seconds:>7.3f} {cpu_seconds / gpu_seconds:>7.2f}")
+
+    print(f"\nUV bake, demo pool, 7 receivers at 512², {grids[-1]}² water, seconds per frame (frame 1)")
+    scene = pool_scene.build(grids[-1])
+    roles = resolve_roles(scene)
+    scene.frame_set(1)
+    data = read_scene(bpy.context.evaluated_depsgraph_get(), roles, 1.333)
+    out = tempfile.mkdtemp(prefix="cv-bench-")
+    times = {}
+    for backend in ("cpu", "gpu"):
+        record = bake_frame(data, 1, BakeSettings(frames=(1, 1), out_dir=out, previews=False), backend)
+        times[backend] = record["timing"]
+    print(f"{'backend':>8} " + " ".join(f"{k:>10}" for k in times["cpu"]) + f" {'total':>8}")
+    for backend, timing in times.items():
+        print(f"{backend:>8} " + " ".join(f"{v:>10.3f}" for v in timing.values()) + f" {sum(timing.values()):>8.3f}")
+    print(f"CPU/GPU irradiance ratio: {times['cpu']['irradiance'] / times['gpu']['irradiance']:.2f}")
+
+
 def bench_accuracy(sizes=(50, 100, 200, 400)):
     from helpers import IOR, field_beams, plane_bin_average, rel_l1, sun
     from test_beams_vs_photons import EXTENT, FIELD, FLOOR, TO_LIGHT
@@ -84,13 +146,15 @@ def bench_accuracy(sizes=(50, 100, 200, 400)):
 
 def main(argv):
     parser = argparse.ArgumentParser(prog="./dev bench")
-    parser.add_argument("what", nargs="?", choices=("bake", "accuracy", "all"), default="all")
+    parser.add_argument("what", nargs="?", choices=("bake", "gpu", "accuracy", "all"), default="all")
     parser.add_argument("--frames", type=int, default=3)
     parser.add_argument("--resolution", type=int, default=512)
     args = parser.parse_args(argv)
     print(f"machine: {machine()}")
     if args.what in ("bake", "all"):
         bench_bake(args.frames, args.resolution)
+    if args.what in ("gpu", "all"):
+        bench_gpu(args.frames)
     if args.what in ("accuracy", "all"):
         bench_accuracy()
 

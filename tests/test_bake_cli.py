@@ -87,7 +87,7 @@ def test_outputs_and_report(flat_bake):
     assert [f["frame"] for f in report["frames"]] == [1, 2]
     assert all(f["beams"] == 800 and f["seconds"] > 0 for f in report["frames"])
     assert report["failed"] is None
-    assert "baked 2 frame(s)" in result.stdout
+    assert "2 frame(s) of 2 receiver(s)" in result.stdout
     assert not [p for p in out.rglob(".tmp-*")]
 
 
@@ -115,7 +115,8 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(scenes, tmp_path, scene, 
     out = tmp_path / "out"
     result = bake(scenes / f"{scene}.blend", out, *extra)
     assert result.returncode == 1, result.stdout + result.stderr
-    assert result.stderr.startswith("caustic_volumes: error: ") and message in result.stderr
+    lines = [line for line in result.stderr.splitlines() if not line.startswith("EGL Error")]  # Mesa's, harmless
+    assert len(lines) == 1 and lines[0].startswith("caustic_volumes: error: ") and message in lines[0]
     assert "Traceback" not in result.stderr + result.stdout
     assert not [p for p in out.rglob("*") if p.is_file()] if out.exists() else True
 

@@ -1,0 +1,567 @@
+"""Hierarchical light volumes: parent beams over a quadtree of the water's triangles.
+
+Barczak & Olano §3.3. Preprocess (``BeamHierarchy.build``, once per mesh topology): a
+regular grid of buckets over the water's xy bounds, each a full quadtree of ``depth``
+levels, so every level is a regular grid of nodes. A triangle belongs to the leaf that
+holds its lowest-numbered vertex (for a row-major grid mesh, its bottom-left vertex, as in
+the paper), so the assignment needs no triangle ids and survives beams that are dropped.
+Nodes are numbered bucket-major, Morton order inside a bucket: the children of node n are
+4n … 4n+3 on the next level, and every node owns one contiguous range of beams once the
+beams are sorted by leaf.
+
+Per frame (``update``): each beam is bounded by the sheared prism swept by its
+cross-section q_i(z) = p_i + d_i (z − p_i.z)/d_i.z between z_bottom (the deepest plane a
+receiver needs) and Z, the highest water vertex. q_i(z) is linear in z, so the prism is the
+convex hull of the beam's six *bounding points* q_i(Z) and q_i(z_bottom), and it contains
+everything the exact per-pixel test can light (points xy ∈ q₀q₁q₂(z) at heights
+z_bottom ≤ z ≤ the water triangle), the surface vertices p_i included. A node's *parent
+beam* is the convex hull of two axis-aligned rectangles: the bounding rectangle of its
+beams' q_i(Z) at height Z and that of their q_i(z_bottom) at z_bottom (8 corners, see
+``parent_hulls``): a leaf's from its beams, an interior node's from its four children. Its
+cross-section at height z is the rectangle interpolated linearly between the two, which
+holds the cross-section of every beam below it.
+
+Culling and clamping (``cull_and_clamp``) go top-down, one numpy pass per level:
+
+- frustum: a node wholly outside one plane is culled with all its beams; a plane the node
+  is wholly inside is not tested again below it. The beam-level test is "culled when all
+  six bounding points are outside one plane"; node decisions reproduce it bit for bit
+  (the rectangles are exact min/max of the beams' points and the plane value is monotone
+  in each coordinate even in floating point).
+- receivers' boxes: a beam hits a box when, over the box's height range clipped to
+  [z_bottom, beam top], the xy bounding box of its cross-sections overlaps the box's xy.
+  A node misses a box when its parent beam's slab misses it; it hits it for all its beams
+  when its cross-section lies inside the box at some height that every one of its beams
+  reaches. Both node decisions keep a margin of ``MARGIN`` × the scene's size, so they
+  agree with the beam-level test despite rounding.
+- a beam's clamped span [z_lo, z_hi] is the hull of its hit boxes' height ranges, clipped
+  to [z_bottom, beam top]; beams that hit no box are dropped.
+
+``hierarchical=False`` runs the same beam-level tests on every beam (the flat reference of
+the paper's §4.1, kept as the benchmark baseline); both modes return the same beams and the
+same spans. No Python loop runs over nodes or beams: only over levels, planes and boxes.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .ranges import expand_ranges
+
+LEAF_SIZE = 32  # target triangles per leaf
+MIN_BUCKETS_PER_SIDE = 4  # buckets along the water's shorter side (at least)
+MARGIN = 1e-9  # node-level box decisions keep this margin, relative to the scene's size
+
+# Columns of a level's node bounds: top rectangle at Z, bottom rectangle at z_bottom,
+# lowest and highest beam top (m).
+TLX, TLY, THX, THY, BLX, BLY, BHX, BHY, ZMIN, ZMAX = range(10)
+_NEGATED = [THX, THY, BHX, BHY, ZMAX]  # kept negated while reducing with one minimum
+
+MISS, HIT, OPEN = 0, 1, 2  # state of a (node, box) pair
+
+
+def perspective_matrix(fov_y_degrees, aspect, near, far):
+    """OpenGL projection (camera → clip, −w ≤ x, y, z ≤ w), camera looking along −z."""
+    f = 1.0 / np.tan(np.radians(fov_y_degrees) / 2.0)
+    return np.array([[f / aspect, 0.0, 0.0, 0.0],
+                     [0.0, f, 0.0, 0.0],
+                     [0.0, 0.0, (far + near) / (near - far), 2.0 * far * near / (near - far)],
+                     [0.0, 0.0, -1.0, 0.0]])
+
+
+def look_at_matrix(eye, target, up=(0.0, 0.0, 1.0)):
+    """View matrix (world → camera) of a camera at ``eye`` looking at ``target``."""
+    eye = np.asarray(eye, dtype=np.float64)
+    forward = np.asarray(target, dtype=np.float64) - eye
+    forward /= np.linalg.norm(forward)
+    side = np.cross(forward, up)
+    if np.linalg.norm(side) < 1e-9:  # looking along ``up``: any side will do
+        side = np.cross(forward, (0.0, 1.0, 0.0))
+    side /= np.linalg.norm(side)
+    true_up = np.cross(side, forward)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = side, true_up, -forward
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view
+
+
+def frustum_planes(matrix, normalize=True):
+    """Frustum half-spaces (6, 4) of a 4×4 water-local → clip matrix (Gribb–Hartmann).
+
+    OpenGL clip convention −w ≤ x, y, z ≤ w; a point x is inside plane (a, b, c, d) when
+    a·x + b·y + c·z + d ≥ 0. Order: left, right, bottom, top, near, far. With ``normalize``
+    each (a, b, c) has unit length, so the values are distances in metres.
+    """
+    m = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
+    planes = np.stack([m[3] + m[0], m[3] - m[0], m[3] + m[1], m[3] - m[1], m[3] + m[2], m[3] - m[2]])
+    if normalize:
+        planes /= np.maximum(np.linalg.norm(planes[:, :3], axis=1, keepdims=True), 1e-300)
+    return planes
+
+
+@dataclass
+class CullResult:
+    """Output of ``cull_and_clamp``; unpacks as ``rows, z_lo, z_hi, stats``.
+
+    rows: (N,) indices into the beam set of the beams to draw (in no particular order);
+    z_lo, z_hi: (N,) the height span of each that can reach a receiver (m);
+    stats: counters of the work done (see ``BeamHierarchy.cull_and_clamp``).
+    """
+
+    rows: np.ndarray
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    def __iter__(self):
+        return iter((self.rows, self.z_lo, self.z_hi, self.stats))
+
+    def sorted(self):
+        """The same result with rows in increasing order."""
+        order = np.argsort(self.rows, kind="stable")
+        return CullResult(self.rows[order], self.z_lo[order], self.z_hi[order], self.stats)
+
+
+class BeamHierarchy:
+    """Quadtrees of parent beams over a water mesh (see the module docstring).
+
+    Attributes after ``build``: ``depth`` (levels below the buckets), ``buckets`` (gx, gy),
+    ``leaf_of_vertex`` (V,) leaf of each water vertex, ``bounds`` (the xy box gridded).
+    After ``update``: ``z_bottom``, ``z_top`` (Z), ``timing`` (seconds: ``beams`` for the
+    per-beam bounding points that both modes need, ``nodes`` for the hierarchy itself).
+    """
+
+    def __init__(self, leaf_of_vertex, buckets, depth, bounds, triangle_count):
+        self.leaf_of_vertex = leaf_of_vertex
+        self.buckets = (int(buckets[0]), int(buckets[1]))
+        self.depth = int(depth)
+        self.bounds = bounds
+        self.vertex_count = len(leaf_of_vertex)
+        self.triangle_count = int(triangle_count)
+        self.leaf_count = self.buckets[0] * self.buckets[1] * 4 ** self.depth
+        self.timing = {}
+        self._frame = None
+        self._sort_cache = None
+
+    # ------------------------------------------------------------------ preprocess
+    @classmethod
+    def build(cls, vertices, triangles, depth=None, leaf_size=LEAF_SIZE, buckets=None):
+        """Quadtrees for a water mesh: ``vertices`` (V, 2 or 3) xy(z) in the water frame (m),
+        ``triangles`` (T, 3) vertex indices.
+
+        depth: levels below the buckets (default: chosen so a leaf holds ≈ ``leaf_size``
+        triangles, with at least ``MIN_BUCKETS_PER_SIDE`` buckets along the shorter side);
+        buckets: (gx, gy) root grid (default: square-ish buckets). Rebuild when the mesh's
+        topology changes (``fits``); the vertices may move freely between frames.
+        """
+        vertices = np.asarray(vertices, dtype=np.float64)
+        triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        xy = vertices[:, :2]
+        used = xy[triangles.ravel()] if len(triangles) else xy
+        lo = used.min(axis=0) if len(used) else np.zeros(2)
+        hi = used.max(axis=0) if len(used) else np.ones(2)
+        size = hi - lo
+        size = np.maximum(size, max(float(size.max()), 1.0) * 1e-9)
+        leaves = max(1.0, len(triangles) / float(leaf_size))
+        cell = np.sqrt(size[0] * size[1] / leaves)
+        n_leaf = np.maximum(1, np.round(size / cell)).astype(np.int64)
+        if depth is None:
+            if buckets is None:
+                depth = max(0, int(np.floor(np.log2(max(n_leaf.min() / MIN_BUCKETS_PER_SIDE, 1.0)))))
+            else:
+                per_bucket = leaves / (int(buckets[0]) * int(buckets[1]))
+                depth = max(0, int(np.round(np.log(max(per_bucket, 1.0)) / np.log(4.0))))
+        depth = int(depth)
+        if buckets is None:
+            buckets = np.maximum(1, np.ceil(n_leaf / 2 ** depth)).astype(np.int64)
+        gx, gy = int(buckets[0]), int(buckets[1])
+        nx, ny = gx << depth, gy << depth
+        ix = np.clip(np.floor((xy[:, 0] - lo[0]) * (nx / size[0])).astype(np.int64), 0, nx - 1)
+        iy = np.clip(np.floor((xy[:, 1] - lo[1]) * (ny / size[1])).astype(np.int64), 0, ny - 1)
+        mask = (1 << depth) - 1
+        local = _morton(ix & mask, iy & mask, depth)
+        leaf = ((iy >> depth) * gx + (ix >> depth)) * (4 ** depth) + local
+        leaf = leaf.astype(np.int32 if gx * gy * 4 ** depth < 2 ** 31 else np.int64)
+        return cls(leaf, (gx, gy), depth, np.stack([lo, lo + size]), len(triangles))
+
+    @classmethod
+    def for_beams(cls, beams, depth=None, leaf_size=LEAF_SIZE, buckets=None):
+        """``build`` from a beam set alone: its vertex ids and top vertices stand in for the
+        mesh (vertices no beam uses are placed at the first beam's first vertex)."""
+        ids = np.asarray(beams.vertex_ids, dtype=np.int64)
+        count = int(ids.max()) + 1 if ids.size else 0
+        xy = np.empty((count, 2))
+        if ids.size:
+            xy[:] = beams.top[0, 0, :2]
+            xy[ids.ravel()] = beams.top[:, :, :2].reshape(-1, 2)
+        return cls.build(xy, ids, depth=depth, leaf_size=leaf_size, buckets=buckets)
+
+    def fits(self, vertices, triangles):
+        """True when this hierarchy serves a mesh of these vertex and triangle counts."""
+        return len(vertices) == self.vertex_count and len(triangles) == self.triangle_count
+
+    # ------------------------------------------------------------------ per frame
+    def update(self, beams, z_bottom):
+        """Bounding points of every beam and parent beams of every node for this frame.
+
+        beams: a ``BeamSet`` of this mesh (any subset of its triangles, ``vertex_ids`` as
+        built); z_bottom: the deepest height a receiver needs (m, water frame). Returns self.
+        """
+        started = time.perf_counter()
+        frame = _Frame(beams, float(z_bottom))
+        beams_done = time.perf_counter()
+        if frame.count and int(beams.vertex_ids.max()) >= self.vertex_count:
+            raise ValueError("beam vertex ids exceed the mesh this hierarchy was built for")
+        if frame.count:
+            self._build_levels(frame, np.asarray(beams.vertex_ids))
+        self._frame = frame
+        self.timing = {"beams": beams_done - started, "nodes": time.perf_counter() - beams_done}
+        return self
+
+    def _build_levels(self, frame, vertex_ids):
+        key = self.leaf_of_vertex[vertex_ids.min(axis=1)]
+        cache = self._sort_cache
+        if cache is not None and len(cache[0]) == len(key) and np.array_equal(cache[0], key):
+            order, counts = cache[1], cache[2]
+        else:
+            order = np.argsort(key, kind="stable")
+            counts = np.bincount(key, minlength=self.leaf_count)
+            self._sort_cache = (key, order, counts)
+        frame.leaf = key
+        frame.order = order
+        per_beam = np.empty((frame.count, 10))
+        for cols, x in (((TLX, THX), frame.qtx), ((TLY, THY), frame.qty),
+                        ((BLX, BHX), frame.qbx), ((BLY, BHY), frame.qby)):
+            per_beam[:, cols[0]] = x.min(axis=1)
+            per_beam[:, cols[1]] = -x.max(axis=1)
+        per_beam[:, ZMIN] = frame.ztop
+        per_beam[:, ZMAX] = -frame.ztop
+        starts = np.cumsum(counts) - counts
+        filled = counts > 0
+        leaf = np.full((self.leaf_count, 10), np.inf)
+        leaf[filled] = np.minimum.reduceat(per_beam[order], starts[filled], axis=0)
+        mins, level_counts = [leaf], [counts]
+        for _ in range(self.depth):
+            mins.insert(0, mins[0].reshape(-1, 4, 10).min(axis=1))
+            level_counts.insert(0, level_counts[0].reshape(-1, 4).sum(axis=1))
+        frame.levels = []
+        for level, (m, c) in enumerate(zip(mins, level_counts)):
+            m[:, _NEGATED] *= -1.0
+            frame.levels.append((m, c, starts[:: 4 ** (self.depth - level)]))
+        root = mins[0][level_counts[0] > 0]
+        extent = np.abs(root[:, :BHY + 1]).max() if len(root) else 0.0
+        frame.eps = MARGIN * max(extent, abs(frame.z_top), abs(frame.z_bottom), 1e-30)
+
+    @property
+    def z_bottom(self):
+        return self._frame.z_bottom
+
+    @property
+    def z_top(self):
+        return self._frame.z_top
+
+    def beam_points(self):
+        """(M, 6, 3) the bounding points of every beam: q_i(Z) then q_i(z_bottom)."""
+        f = self._frame
+        top = np.stack([f.qtx, f.qty, np.full_like(f.qtx, f.z_top)], axis=-1)
+        bottom = np.stack([f.qbx, f.qby, np.full_like(f.qbx, f.z_bottom)], axis=-1)
+        return np.concatenate([top, bottom], axis=1)
+
+    def node_of_beams(self, level=None):
+        """(M,) the node of every beam on ``level`` (default: its leaf)."""
+        level = self.depth if level is None else level
+        return self._frame.leaf.astype(np.int64) >> (2 * (self.depth - level))
+
+    def node_bounds(self, level):
+        """(bounds (n, 10), beam counts (n,)) of the nodes on ``level`` (columns TLX …)."""
+        bounds, counts, _ = self._frame.levels[level]
+        return bounds, counts
+
+    def parent_hulls(self, level):
+        """(n, 8, 3) corners of the parent beams on ``level``: the top rectangle at Z, then the
+        bottom rectangle at z_bottom (empty nodes hold infinities)."""
+        f = self._frame
+        b = self._frame.levels[level][0]
+        corners = []
+        for (lx, hx, ly, hy), z in (((TLX, THX, TLY, THY), f.z_top), ((BLX, BHX, BLY, BHY), f.z_bottom)):
+            for x, y in ((lx, ly), (hx, ly), (hx, hy), (lx, hy)):
+                corners.append(np.stack([b[:, x], b[:, y], np.full(len(b), z)], axis=-1))
+        return np.stack(corners, axis=1)
+
+    # ------------------------------------------------------------------ culling, clamping
+    def cull_and_clamp(self, planes, boxes, hierarchical=True, pad=0.0):
+        """Beams to draw and the height span each can reach a receiver in.
+
+        planes: (K, 4) frustum half-spaces in the water frame (``frustum_planes``), inside
+        where a·x + b·y + c·z + d ≥ 0 (K = 0: no culling); boxes: (B, 2, 3) receivers'
+        bounding boxes (min, max) in the water frame, none reaching below z_bottom; pad:
+        grow every box by this much (m) each way (clipped at z_bottom), e.g. to absorb float32
+        rounding on the GPU. Returns a ``CullResult`` (``rows, z_lo, z_hi, stats``); the
+        same beams and spans in both modes. stats: ``beams``, ``kept``,
+        ``beam_plane_tests`` and ``beam_box_tests`` (beam-level tests run), and in the
+        hierarchical mode ``node_tests``, ``nodes_outside``, ``nodes_inside`` (wholly outside
+        a plane / newly inside every plane), ``node_box_hits``, ``node_box_misses`` (pairs
+        decided for all their beams), ``nodes_no_receiver``, ``nodes_decided`` (drawn
+        without beam-level tests), ``leaves_tested``; in the flat mode ``visible`` (beams
+        inside the frustum).
+        """
+        f = self._frame
+        if f is None:
+            raise RuntimeError("call update() before cull_and_clamp()")
+        planes = np.asarray(planes, dtype=np.float64).reshape(-1, 4)
+        boxes = np.array(boxes, dtype=np.float64).reshape(-1, 2, 3)
+        if np.any(boxes[:, 0] > boxes[:, 1]):
+            raise ValueError("a receiver box has min > max")
+        if np.any(boxes[:, 0, 2] < f.z_bottom):
+            raise ValueError(f"a receiver box reaches below z_bottom = {f.z_bottom} m: update() with a deeper one")
+        if pad:
+            boxes[:, 0] -= pad
+            boxes[:, 1] += pad
+            boxes[:, 0, 2] = np.maximum(boxes[:, 0, 2], f.z_bottom)
+        stats = {"mode": "hierarchical" if hierarchical else "flat", "beams": f.count,
+                 "beam_plane_tests": 0, "beam_box_tests": 0}
+        if f.count == 0 or len(boxes) == 0 or f.z_top <= f.z_bottom:
+            empty = np.zeros(0)
+            stats["kept"] = 0
+            return CullResult(np.zeros(0, np.int64), empty, empty.copy(), stats)
+        if hierarchical:
+            result = self._hierarchical(planes, boxes, stats)
+        else:
+            result = self._flat(planes, boxes, stats)
+        stats["kept"] = len(result.rows)
+        return result
+
+    def _flat(self, planes, boxes, stats):
+        f = self._frame
+        culled = np.zeros(f.count, dtype=bool)
+        for plane in planes:
+            culled |= f.outside(plane, None)
+        stats["beam_plane_tests"] = f.count * len(planes)
+        visible = np.flatnonzero(~culled)
+        stats["visible"] = len(visible)
+        arrays = f.box_arrays(None if len(visible) == f.count else visible)
+        z_lo = np.full(len(visible), np.inf)
+        z_hi = np.full(len(visible), -np.inf)
+        for box in boxes:
+            hit, u, v = _box_test(*arrays, f.z_bottom, box)
+            z_lo = np.where(hit, np.minimum(z_lo, u), z_lo)
+            z_hi = np.where(hit, np.maximum(z_hi, v), z_hi)
+        stats["beam_box_tests"] = len(visible) * len(boxes)
+        keep = z_lo <= z_hi
+        return CullResult(visible[keep], z_lo[keep], z_hi[keep], stats)
+
+    def _hierarchical(self, planes, boxes, stats):
+        f = self._frame
+        count_k, count_b = len(planes), len(boxes)
+        box_u = np.maximum(f.z_bottom, boxes[:, 0, 2])  # lowest height a beam can meet a box at
+        box_top = boxes[:, 1, 2]
+        for key in ("node_tests", "nodes_outside", "nodes_inside", "node_box_hits", "node_box_misses",
+                    "nodes_no_receiver", "nodes_decided", "leaves_tested"):
+            stats[key] = 0
+        bounds0, counts0, _ = f.levels[0]
+        nodes = np.flatnonzero(counts0 > 0)
+        open_planes = np.ones((len(nodes), count_k), dtype=bool)
+        state = np.full((len(nodes), count_b), OPEN, dtype=np.int8)
+        decided = []  # (level, nodes, hit mask) of nodes drawn whole
+        leaves = None
+        for level in range(self.depth + 1):
+            bounds, counts, _ = f.levels[level]
+            b = bounds[nodes]
+            stats["node_tests"] += len(nodes)
+            culled = np.zeros(len(nodes), dtype=bool)
+            if count_k:
+                was_open = open_planes.any(axis=1)
+                fmin, fmax = _node_plane_range(b, planes, f.z_top, f.z_bottom)
+                culled = (open_planes & (fmax < 0.0)).any(axis=1)
+                open_planes &= ~(fmin >= 0.0)
+                stats["nodes_outside"] += int(culled.sum())
+                stats["nodes_inside"] += int((was_open & ~open_planes.any(axis=1) & ~culled).sum())
+            undecided = state == OPEN
+            miss, hit = _node_box_tests(b, boxes, box_u, f.z_top, f.z_bottom, f.eps)
+            state[undecided & miss] = MISS
+            state[undecided & hit & ~miss] = HIT
+            stats["node_box_misses"] += int((undecided & miss).sum())
+            stats["node_box_hits"] += int((undecided & hit & ~miss).sum())
+            no_receiver = (state == MISS).all(axis=1) & ~culled
+            stats["nodes_no_receiver"] += int(no_receiver.sum())
+            alive = ~culled & ~no_receiver
+            done = alive & ~open_planes.any(axis=1) & ~(state == OPEN).any(axis=1)
+            if done.any():
+                decided.append((level, nodes[done], state[done] == HIT))
+            rest = alive & ~done
+            nodes, open_planes, state = nodes[rest], open_planes[rest], state[rest]
+            if level == self.depth or len(nodes) == 0:
+                leaves = (nodes, open_planes, state)
+                break
+            children = (4 * nodes[:, None] + np.arange(4)).ravel()
+            keep = f.levels[level + 1][1][children] > 0
+            nodes = children[keep]
+            open_planes = np.repeat(open_planes, 4, axis=0)[keep]
+            state = np.repeat(state, 4, axis=0)[keep]
+        stats["nodes_decided"] = sum(len(n) for _, n, _ in decided)
+
+        parts = [self._emit_decided(decided, box_u, box_top)]
+        if leaves is not None and len(leaves[0]) and level == self.depth:
+            stats["leaves_tested"] = len(leaves[0])
+            parts.append(self._test_leaf_beams(*leaves, planes, boxes, box_u, box_top, stats))
+        rows = np.concatenate([p[0] for p in parts])
+        return CullResult(rows, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]), stats)
+
+    def _emit_decided(self, decided, box_u, box_top):
+        """Rows and spans of the beams of nodes decided whole (hit set known per node)."""
+        f = self._frame
+        if not decided:
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        starts = np.concatenate([f.levels[lv][2][n] for lv, n, _ in decided])
+        counts = np.concatenate([f.levels[lv][1][n] for lv, n, _ in decided])
+        hits = np.concatenate([h for _, _, h in decided])
+        node_lo = np.where(hits, box_u, np.inf).min(axis=1)
+        node_hi = np.where(hits, box_top, -np.inf).max(axis=1)
+        owner, rank = expand_ranges(counts)
+        rows = f.order[starts[owner] + rank]
+        return rows, node_lo[owner], np.minimum(f.ztop[rows], node_hi[owner])
+
+    def _test_leaf_beams(self, leaves, open_planes, state, planes, boxes, box_u, box_top, stats):
+        """Beam-level tests for the beams of leaves that are still undecided."""
+        f = self._frame
+        _, counts, starts = f.levels[self.depth]
+        owner, rank = expand_ranges(counts[leaves])
+        rows = f.order[starts[leaves][owner] + rank]
+        culled = np.zeros(len(rows), dtype=bool)
+        for k, plane in enumerate(planes):
+            idx = np.flatnonzero(open_planes[owner, k])
+            if len(idx):
+                culled[idx[f.outside(plane, rows[idx])]] = True
+            stats["beam_plane_tests"] += len(idx)
+        hits = state == HIT
+        z_lo = np.where(hits, box_u, np.inf).min(axis=1)[owner]
+        z_hi = np.minimum(f.ztop[rows], np.where(hits, box_top, -np.inf).max(axis=1)[owner])
+        for k, box in enumerate(boxes):
+            idx = np.flatnonzero((state[owner, k] == OPEN) & ~culled)
+            stats["beam_box_tests"] += len(idx)
+            if not len(idx):
+                continue
+            hit, u, v = _box_test(*f.box_arrays(rows[idx]), f.z_bottom, box)
+            h = idx[hit]
+            z_lo[h] = np.minimum(z_lo[h], u)
+            z_hi[h] = np.maximum(z_hi[h], v[hit])
+        keep = ~culled & (z_lo <= z_hi)
+        return rows[keep], z_lo[keep], z_hi[keep]
+
+
+class _Frame:
+    """Per-frame arrays: beam bounding points (beam order) and the levels' node bounds."""
+
+    def __init__(self, beams, z_bottom):
+        self.count = len(beams)
+        self.z_bottom = z_bottom
+        top = np.asarray(beams.top, dtype=np.float64)
+        dirs = np.asarray(beams.directions, dtype=np.float64)
+        pz, dz = top[:, :, 2], dirs[:, :, 2]
+        self.ztop = pz.max(axis=1) if self.count else np.zeros(0)
+        self.z_top = float(self.ztop.max()) if self.count else z_bottom
+        t = (z_bottom - pz) / dz  # as BeamSet.cross_section computes it
+        self.gx = dirs[:, :, 0] / dz  # dx/dz, dy/dz of each corner's ray (M, 3)
+        self.gy = dirs[:, :, 1] / dz
+        self.qbx = top[:, :, 0] + dirs[:, :, 0] * t  # q_i(z_bottom) (M, 3)
+        self.qby = top[:, :, 1] + dirs[:, :, 1] * t
+        rise = self.z_top - z_bottom
+        self.qtx = self.qbx + self.gx * rise  # q_i(Z) (M, 3)
+        self.qty = self.qby + self.gy * rise
+        self.levels = []
+        self.order = self.leaf = None
+        self.eps = 0.0
+
+    def outside(self, plane, rows):
+        """(n,) beams ``rows`` (all if None) with all six bounding points outside ``plane``."""
+        a, b, c, d = plane
+        e_top, e_bottom = c * self.z_top + d, c * self.z_bottom + d
+        if rows is None:
+            qtx, qty, qbx, qby = self.qtx, self.qty, self.qbx, self.qby
+        else:
+            qtx, qty, qbx, qby = self.qtx[rows], self.qty[rows], self.qbx[rows], self.qby[rows]
+        top = (a * qtx + b * qty + e_top).max(axis=1)
+        bottom = (a * qbx + b * qby + e_bottom).max(axis=1)
+        return np.maximum(top, bottom) < 0.0
+
+    def box_arrays(self, rows):
+        if rows is None:
+            return self.qbx, self.qby, self.gx, self.gy, self.ztop
+        return self.qbx[rows], self.qby[rows], self.gx[rows], self.gy[rows], self.ztop[rows]
+
+
+def _box_test(qbx, qby, gx, gy, ztop, z_bottom, box):
+    """Beam-level box test: (hit (n,), u, v (n,)) where [u, v] is the box's height range
+    clipped to [z_bottom, beam top], and hit when the xy bounding box of the beam's
+    cross-sections over it overlaps the box's xy (so the exact test may light a point)."""
+    (x0, y0, z0), (x1, y1, z1) = box
+    u = max(z_bottom, z0)
+    v = np.minimum(ztop, z1)
+    du = u - z_bottom
+    dv = (v - z_bottom)[:, None]
+    hit = u <= v
+    for q, g, lo, hi in ((qbx, gx, x0, x1), (qby, gy, y0, y1)):
+        at_u = q + g * du
+        at_v = q + g * dv
+        hit &= (np.minimum(at_u.min(axis=1), at_v.min(axis=1)) <= hi)
+        hit &= (np.maximum(at_u.max(axis=1), at_v.max(axis=1)) >= lo)
+    return hit, u, v
+
+
+def _node_plane_range(b, planes, z_top, z_bottom):
+    """(min, max) (A, K) over each node's parent-beam corners of every plane's value."""
+    a, bb, c, d = (planes[:, i][None, :] for i in range(4))
+    e_top, e_bottom = c * z_top + d, c * z_bottom + d
+    pos_a, pos_b = a >= 0.0, bb >= 0.0
+    ranges = []
+    for lx, hx, ly, hy, e in ((TLX, THX, TLY, THY, e_top), (BLX, BHX, BLY, BHY, e_bottom)):
+        x_lo, x_hi, y_lo, y_hi = (b[:, i][:, None] for i in (lx, hx, ly, hy))
+        f_max = a * np.where(pos_a, x_hi, x_lo) + bb * np.where(pos_b, y_hi, y_lo) + e
+        f_min = a * np.where(pos_a, x_lo, x_hi) + bb * np.where(pos_b, y_lo, y_hi) + e
+        ranges.append((f_min, f_max))
+    return np.minimum(ranges[0][0], ranges[1][0]), np.maximum(ranges[0][1], ranges[1][1])
+
+
+def _node_box_tests(b, boxes, box_u, z_top, z_bottom, eps):
+    """(miss, hit) (A, B): the parent beam misses the box (so does every beam under it), or
+    lies inside its xy at some height all its beams reach (so every beam hits it).
+
+    The parent beam's cross-section at s = (z − z_bottom)/(Z − z_bottom) is the rectangle
+    bottom + s·(top − bottom); both decisions keep a margin ``eps`` (m).
+    """
+    rise = z_top - z_bottom
+    s_u = ((box_u - z_bottom) / rise)[None, :]  # (1, B)
+    v_all = np.minimum(b[:, ZMAX][:, None], boxes[None, :, 1, 2])  # highest beam top, clipped
+    v_each = np.minimum(b[:, ZMIN][:, None], boxes[None, :, 1, 2])  # reached by every beam
+    s_v = (v_all - z_bottom) / rise
+    s_each = (v_each - z_bottom) / rise
+    miss = box_u[None, :] > v_all
+    s_lo = np.broadcast_to(s_u, miss.shape).copy()
+    s_hi = s_each.copy()
+    feasible = box_u[None, :] <= v_each
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for tl, th, bl, bh, axis in ((TLX, THX, BLX, BHX, 0), (TLY, THY, BLY, BHY, 1)):
+            low, high = boxes[None, :, 0, axis], boxes[None, :, 1, axis]
+            bottom_lo, bottom_hi = b[:, bl][:, None], b[:, bh][:, None]
+            grow_lo, grow_hi = b[:, tl][:, None] - bottom_lo, b[:, th][:, None] - bottom_hi
+            slab_lo = np.minimum(bottom_lo + grow_lo * s_u, bottom_lo + grow_lo * s_v)
+            slab_hi = np.maximum(bottom_hi + grow_hi * s_u, bottom_hi + grow_hi * s_v)
+            miss |= (slab_lo > high + eps) | (slab_hi < low - eps)
+            # inside: bottom_lo + grow_lo·s ≥ low + eps and bottom_hi + grow_hi·s ≤ high − eps
+            for grow, need in ((grow_lo, low + eps - bottom_lo), (-grow_hi, bottom_hi - high + eps)):
+                bound = need / grow  # grow·s ≥ need
+                s_lo = np.maximum(s_lo, np.where(grow > 0.0, bound, -np.inf))
+                s_hi = np.minimum(s_hi, np.where(grow < 0.0, bound, np.inf))
+                feasible &= (grow != 0.0) | (need <= 0.0)
+    hit = feasible & (s_lo <= s_hi)
+    return miss, hit
+
+
+def _morton(ix, iy, bits):
+    """Z-order code of cells (ix, iy) < 2**bits: x bits at even positions, y bits at odd."""
+    code = np.zeros(np.shape(ix), dtype=np.int64)
+    for bit in range(bits):
+        code |= ((ix >> bit) & 1) << (2 * bit)
+        code |= ((iy >> bit) & 1) << (2 * bit + 1)
+    return code
