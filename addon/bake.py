@@ -23,6 +23,7 @@ from .core.image_io import write_exr, write_png, write_text_atomic
 from .core.uv_raster import rasterize_uv
 from .gpu_backend import gpu_status
 from .gpu_backend.gather import irradiance_at_points_gpu
+from .gpu_backend.uv_gbuffer import texel_samples_gpu
 from .scene import read_scene, resolve_roles
 
 FRAME_LIMIT = 1_048_574  # Blender's MAXFRAME
@@ -166,7 +167,10 @@ def bake_frame(data, frame, settings, backend="cpu"):
     size = settings.resolution
     outputs = {}
     for receiver in data.receivers:
-        samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, size, size)
+        if backend == "gpu":
+            samples = texel_samples_gpu(receiver, size, size)
+        else:
+            samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, size, size)
         lap("raster")
         evaluate = irradiance_at_points_gpu if backend == "gpu" else irradiance_at_points
         irradiance = evaluate(beams, samples.positions, samples.normals, settings.mode)

@@ -5,9 +5,7 @@ void main()
   ivec2 px = ivec2(gl_FragCoord.xy);
   vec4 p = texelFetch(gbuf_pos, px, 0);
   if (p.w < 0.5) discard;
-  vec4 t0, t1, t2, t3, t4;
-  fetch_beam(v_beam, t0, t1, t2, t3, t4);
   vec4 acc = vec4(0.0);
-  if (!beam_accum(t0, t1, t2, t3, t4, p.xyz, acc)) discard;
+  if (!beam_accum(v_t0, v_t1, v_t2, v_t3, v_t4, p.xyz, acc)) discard;
   out_acc = acc;
 }

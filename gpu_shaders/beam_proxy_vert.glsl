@@ -11,5 +11,5 @@ void main()
   vec2 lo = min(min(q0, q1), q2) - vec2(pad);
   vec2 hi = max(max(q0, q1), q2) + vec2(pad);
   gl_Position = VP * vec4(vec3(mix(lo, hi, corner.xy), z), 1.0);
-  v_beam = b;
+  v_t0 = t0; v_t1 = t1; v_t2 = t2; v_t3 = t3; v_t4 = t4;  /* flat: fetched once per vertex, not per fragment */
 }

@@ -139,3 +139,28 @@ def test_vertical_wall_vector_mode_matches_photons(gpu_backend, backend):
     assert rel_l1(vector, photons) <= 0.02
     assert rel_l1(intensity, photons) > 0.03
     print(f"{backend}: wall rel-L1 vector {rel_l1(vector, photons):.4f}, intensity {rel_l1(intensity, photons):.4f}")
+
+
+def test_uv_gbuffer_matches_the_cpu_rasteriser(gpu_backend):
+    """The GPU's UV-space G-buffer shows the same texels as ``core.uv_raster`` (up to texels
+    whose centre lies on a triangle edge) with the same surface points and normals."""
+    from addon.core.uv_raster import rasterize_uv
+    from addon.gpu_backend.uv_gbuffer import texel_samples_gpu
+
+    from addon.scene import ReceiverMesh
+
+    # A curved wall (a quarter cylinder, r = 1 m, 1 m tall) unwrapped without overlaps.
+    a, z = np.meshgrid(np.linspace(0, np.pi / 2, 13), np.linspace(-1.2, -0.2, 7), indexing="ij")
+    grid = np.stack([np.cos(a), np.sin(a), z], -1)
+    uvs = np.stack([a / (np.pi / 2), z + 1.2], -1)
+    normals = np.stack([-np.cos(a), -np.sin(a), 0 * z], -1)
+    i, j = np.meshgrid(np.arange(12), np.arange(6), indexing="ij")
+    corners = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j), (i + 1, j + 1), (i, j + 1)]
+    pick = lambda arr: np.stack([arr[c] for c in corners], 2).reshape(-1, 3, arr.shape[-1])  # noqa: E731
+    receiver = ReceiverMesh("Curved", pick(uvs), pick(grid), pick(normals), np.full(3, 0.8))
+    gpu_samples = texel_samples_gpu(receiver, 64, 32)
+    cpu_samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, 64, 32)
+    common, gi, ci = np.intersect1d(gpu_samples.texel, cpu_samples.texel, return_indices=True)
+    assert len(common) >= 0.97 * max(len(gpu_samples.texel), len(cpu_samples.texel))
+    assert np.allclose(gpu_samples.positions[gi], cpu_samples.positions[ci], atol=1e-5)
+    assert np.allclose(gpu_samples.normals[gi], cpu_samples.normals[ci], atol=1e-4)

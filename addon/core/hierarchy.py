@@ -220,35 +220,34 @@ class BeamHierarchy:
         return self
 
     def _build_levels(self, frame, vertex_ids):
-        key = self.leaf_of_vertex[vertex_ids.min(axis=1)]
+        ids = vertex_ids
+        key = self.leaf_of_vertex[np.minimum(np.minimum(ids[:, 0], ids[:, 1]), ids[:, 2])]
         cache = self._sort_cache
-        if cache is not None and len(cache[0]) == len(key) and np.array_equal(cache[0], key):
-            order, counts = cache[1], cache[2]
-        else:
-            order = np.argsort(key, kind="stable")
-            counts = np.bincount(key, minlength=self.leaf_count)
-            self._sort_cache = (key, order, counts)
+        if cache is None or len(cache.key) != len(key) or not np.array_equal(cache.key, key):
+            cache = self._sort_cache = _LeafSort(key, self.leaf_count)
         frame.leaf = key
-        frame.order = order
-        per_beam = np.empty((frame.count, 10))
-        for cols, x in (((TLX, THX), frame.qtx), ((TLY, THY), frame.qty),
-                        ((BLX, BHX), frame.qbx), ((BLY, BHY), frame.qby)):
-            per_beam[:, cols[0]] = x.min(axis=1)
-            per_beam[:, cols[1]] = -x.max(axis=1)
-        per_beam[:, ZMIN] = frame.ztop
-        per_beam[:, ZMAX] = -frame.ztop
-        starts = np.cumsum(counts) - counts
-        filled = counts > 0
+        frame.order = cache.order
+        # Per-beam extremes (10, M), all as minima (maxima negated); reduced first over runs
+        # of consecutive beams in one leaf (long runs in a grid mesh), then over each leaf.
+        per_beam = np.empty((10, frame.count))
+        for lo_row, hi_row, x in ((TLX, THX, frame.qtx), (TLY, THY, frame.qty),
+                                  (BLX, BHX, frame.qbx), (BLY, BHY, frame.qby)):
+            np.minimum(np.minimum(x[0], x[1], out=per_beam[lo_row]), x[2], out=per_beam[lo_row])
+            np.maximum(np.maximum(x[0], x[1], out=per_beam[hi_row]), x[2], out=per_beam[hi_row])
+            np.negative(per_beam[hi_row], out=per_beam[hi_row])
+        per_beam[ZMIN] = frame.ztop
+        np.negative(frame.ztop, out=per_beam[ZMAX])
+        runs = np.minimum.reduceat(per_beam, cache.run_starts, axis=1)
         leaf = np.full((self.leaf_count, 10), np.inf)
-        leaf[filled] = np.minimum.reduceat(per_beam[order], starts[filled], axis=0)
-        mins, level_counts = [leaf], [counts]
+        leaf[cache.filled] = np.minimum.reduceat(runs[:, cache.run_order], cache.run_leaf_starts, axis=1).T
+        mins, level_counts = [leaf], [cache.counts]
         for _ in range(self.depth):
             mins.insert(0, mins[0].reshape(-1, 4, 10).min(axis=1))
             level_counts.insert(0, level_counts[0].reshape(-1, 4).sum(axis=1))
         frame.levels = []
         for level, (m, c) in enumerate(zip(mins, level_counts)):
             m[:, _NEGATED] *= -1.0
-            frame.levels.append((m, c, starts[:: 4 ** (self.depth - level)]))
+            frame.levels.append((m, c, cache.starts[:: 4 ** (self.depth - level)]))
         root = mins[0][level_counts[0] > 0]
         extent = np.abs(root[:, :BHY + 1]).max() if len(root) else 0.0
         frame.eps = MARGIN * max(extent, abs(frame.z_top), abs(frame.z_bottom), 1e-30)
@@ -264,8 +263,8 @@ class BeamHierarchy:
     def beam_points(self):
         """(M, 6, 3) the bounding points of every beam: q_i(Z) then q_i(z_bottom)."""
         f = self._frame
-        top = np.stack([f.qtx, f.qty, np.full_like(f.qtx, f.z_top)], axis=-1)
-        bottom = np.stack([f.qbx, f.qby, np.full_like(f.qbx, f.z_bottom)], axis=-1)
+        top = np.stack([f.qtx.T, f.qty.T, np.full_like(f.qtx.T, f.z_top)], axis=-1)
+        bottom = np.stack([f.qbx.T, f.qby.T, np.full_like(f.qbx.T, f.z_bottom)], axis=-1)
         return np.concatenate([top, bottom], axis=1)
 
     def node_of_beams(self, level=None):
@@ -380,9 +379,9 @@ class BeamHierarchy:
             undecided = state == OPEN
             miss, hit = _node_box_tests(b, boxes, box_u, f.z_top, f.z_bottom, f.eps)
             state[undecided & miss] = MISS
-            state[undecided & hit & ~miss] = HIT
+            state[undecided & hit] = HIT
             stats["node_box_misses"] += int((undecided & miss).sum())
-            stats["node_box_hits"] += int((undecided & hit & ~miss).sum())
+            stats["node_box_hits"] += int((undecided & hit).sum())
             no_receiver = (state == MISS).all(axis=1) & ~culled
             stats["nodes_no_receiver"] += int(no_receiver.sum())
             alive = ~culled & ~no_receiver
@@ -450,24 +449,47 @@ class BeamHierarchy:
         return rows[keep], z_lo[keep], z_hi[keep]
 
 
+class _LeafSort:
+    """Beams grouped by leaf, kept while the beams' leaves stay the same (cached per mesh).
+
+    order: beam indices sorted by leaf; counts, starts: (leaves,) beams per leaf and the
+    first of them in ``order``; run_starts: first beam of each run of consecutive beams in
+    one leaf; run_order, run_leaf_starts: the runs sorted by leaf, and each filled leaf's
+    first run in that order; filled: (leaves,) leaves with beams.
+    """
+
+    def __init__(self, key, leaf_count):
+        self.key = key
+        self.order = np.argsort(key, kind="stable")
+        self.counts = np.bincount(key, minlength=leaf_count)
+        self.starts = np.cumsum(self.counts) - self.counts
+        self.filled = self.counts > 0
+        self.run_starts = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        run_leaf = key[self.run_starts]
+        self.run_order = np.argsort(run_leaf, kind="stable")
+        run_counts = np.bincount(run_leaf, minlength=leaf_count)
+        self.run_leaf_starts = (np.cumsum(run_counts) - run_counts)[self.filled]
+
+
 class _Frame:
-    """Per-frame arrays: beam bounding points (beam order) and the levels' node bounds."""
+    """Per-frame arrays: beam bounding points (beam order, one row per corner: (3, M)) and
+    the levels' node bounds."""
 
     def __init__(self, beams, z_bottom):
         self.count = len(beams)
         self.z_bottom = z_bottom
-        top = np.asarray(beams.top, dtype=np.float64)
-        dirs = np.asarray(beams.directions, dtype=np.float64)
-        pz, dz = top[:, :, 2], dirs[:, :, 2]
-        self.ztop = pz.max(axis=1) if self.count else np.zeros(0)
+        top = np.asarray(beams.top, dtype=np.float64).transpose(2, 1, 0)  # (xyz, corner, M)
+        dirs = np.asarray(beams.directions, dtype=np.float64).transpose(2, 1, 0)
+        pz, dz = top[2], dirs[2]
+        self.ztop = _max3(pz) if self.count else np.zeros(0)
         self.z_top = float(self.ztop.max()) if self.count else z_bottom
         t = (z_bottom - pz) / dz  # as BeamSet.cross_section computes it
-        self.gx = dirs[:, :, 0] / dz  # dx/dz, dy/dz of each corner's ray (M, 3)
-        self.gy = dirs[:, :, 1] / dz
-        self.qbx = top[:, :, 0] + dirs[:, :, 0] * t  # q_i(z_bottom) (M, 3)
-        self.qby = top[:, :, 1] + dirs[:, :, 1] * t
+        self.gx = dirs[0] / dz  # dx/dz, dy/dz of each corner's ray (3, M)
+        self.gy = dirs[1] / dz
+        self.qbx = top[0] + dirs[0] * t  # q_i(z_bottom) (3, M)
+        self.qby = top[1] + dirs[1] * t
         rise = self.z_top - z_bottom
-        self.qtx = self.qbx + self.gx * rise  # q_i(Z) (M, 3)
+        self.qtx = self.qbx + self.gx * rise  # q_i(Z) (3, M)
         self.qty = self.qby + self.gy * rise
         self.levels = []
         self.order = self.leaf = None
@@ -480,32 +502,42 @@ class _Frame:
         if rows is None:
             qtx, qty, qbx, qby = self.qtx, self.qty, self.qbx, self.qby
         else:
-            qtx, qty, qbx, qby = self.qtx[rows], self.qty[rows], self.qbx[rows], self.qby[rows]
-        top = (a * qtx + b * qty + e_top).max(axis=1)
-        bottom = (a * qbx + b * qby + e_bottom).max(axis=1)
+            qtx, qty, qbx, qby = self.qtx[:, rows], self.qty[:, rows], self.qbx[:, rows], self.qby[:, rows]
+        top = _max3(a * qtx + b * qty + e_top)
+        bottom = _max3(a * qbx + b * qby + e_bottom)
         return np.maximum(top, bottom) < 0.0
 
     def box_arrays(self, rows):
         if rows is None:
             return self.qbx, self.qby, self.gx, self.gy, self.ztop
-        return self.qbx[rows], self.qby[rows], self.gx[rows], self.gy[rows], self.ztop[rows]
+        return self.qbx[:, rows], self.qby[:, rows], self.gx[:, rows], self.gy[:, rows], self.ztop[rows]
+
+
+def _max3(x):
+    """Elementwise max over the first axis of a (3, n) array (faster than .max(axis=0))."""
+    return np.maximum(np.maximum(x[0], x[1]), x[2])
+
+
+def _min3(x):
+    return np.minimum(np.minimum(x[0], x[1]), x[2])
 
 
 def _box_test(qbx, qby, gx, gy, ztop, z_bottom, box):
     """Beam-level box test: (hit (n,), u, v (n,)) where [u, v] is the box's height range
     clipped to [z_bottom, beam top], and hit when the xy bounding box of the beam's
-    cross-sections over it overlaps the box's xy (so the exact test may light a point)."""
+    cross-sections over it overlaps the box's xy (so the exact test may light a point).
+    qbx, qby, gx, gy: (3, n) per corner."""
     (x0, y0, z0), (x1, y1, z1) = box
     u = max(z_bottom, z0)
     v = np.minimum(ztop, z1)
     du = u - z_bottom
-    dv = (v - z_bottom)[:, None]
+    dv = v - z_bottom
     hit = u <= v
     for q, g, lo, hi in ((qbx, gx, x0, x1), (qby, gy, y0, y1)):
         at_u = q + g * du
         at_v = q + g * dv
-        hit &= (np.minimum(at_u.min(axis=1), at_v.min(axis=1)) <= hi)
-        hit &= (np.maximum(at_u.max(axis=1), at_v.max(axis=1)) >= lo)
+        hit &= np.minimum(_min3(at_u), _min3(at_v)) <= hi
+        hit &= np.maximum(_max3(at_u), _max3(at_v)) >= lo
     return hit, u, v
 
 
@@ -524,38 +556,35 @@ def _node_plane_range(b, planes, z_top, z_bottom):
 
 
 def _node_box_tests(b, boxes, box_u, z_top, z_bottom, eps):
-    """(miss, hit) (A, B): the parent beam misses the box (so does every beam under it), or
-    lies inside its xy at some height all its beams reach (so every beam hits it).
+    """(miss, hit) (A, B) node-level decisions that hold for every beam under the node.
 
     The parent beam's cross-section at s = (z − z_bottom)/(Z − z_bottom) is the rectangle
-    bottom + s·(top − bottom); both decisions keep a margin ``eps`` (m).
+    bottom + s·(top − bottom), linear in s, so its extremes over a height range are at the
+    range's ends. miss: the parent beam's slab over the box's height range misses the box's
+    xy. hit: the beam-level test's four overlap conditions (least x ≤ box's greatest x, …)
+    each hold for the whole rectangle at one of the heights U or V_each that every beam under
+    the node reaches (at the same height for all four: the parent beam is inside the box
+    there, the paper's case; a wall, a box of zero thickness, is hit at two different
+    heights). Both keep a margin ``eps`` (m) against rounding.
     """
     rise = z_top - z_bottom
-    s_u = ((box_u - z_bottom) / rise)[None, :]  # (1, B)
-    v_all = np.minimum(b[:, ZMAX][:, None], boxes[None, :, 1, 2])  # highest beam top, clipped
-    v_each = np.minimum(b[:, ZMIN][:, None], boxes[None, :, 1, 2])  # reached by every beam
+    s_u = ((box_u - z_bottom) / rise)[None, :]  # (1, B): the box's lowest useful height
+    v_all = np.minimum(b[:, ZMAX][:, None], boxes[None, :, 1, 2])  # (A, B) up to the highest beam top
+    v_each = np.minimum(b[:, ZMIN][:, None], boxes[None, :, 1, 2])  # up to the lowest beam top
     s_v = (v_all - z_bottom) / rise
     s_each = (v_each - z_bottom) / rise
     miss = box_u[None, :] > v_all
-    s_lo = np.broadcast_to(s_u, miss.shape).copy()
-    s_hi = s_each.copy()
-    feasible = box_u[None, :] <= v_each
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for tl, th, bl, bh, axis in ((TLX, THX, BLX, BHX, 0), (TLY, THY, BLY, BHY, 1)):
-            low, high = boxes[None, :, 0, axis], boxes[None, :, 1, axis]
-            bottom_lo, bottom_hi = b[:, bl][:, None], b[:, bh][:, None]
-            grow_lo, grow_hi = b[:, tl][:, None] - bottom_lo, b[:, th][:, None] - bottom_hi
-            slab_lo = np.minimum(bottom_lo + grow_lo * s_u, bottom_lo + grow_lo * s_v)
-            slab_hi = np.maximum(bottom_hi + grow_hi * s_u, bottom_hi + grow_hi * s_v)
-            miss |= (slab_lo > high + eps) | (slab_hi < low - eps)
-            # inside: bottom_lo + grow_lo·s ≥ low + eps and bottom_hi + grow_hi·s ≤ high − eps
-            for grow, need in ((grow_lo, low + eps - bottom_lo), (-grow_hi, bottom_hi - high + eps)):
-                bound = need / grow  # grow·s ≥ need
-                s_lo = np.maximum(s_lo, np.where(grow > 0.0, bound, -np.inf))
-                s_hi = np.minimum(s_hi, np.where(grow < 0.0, bound, np.inf))
-                feasible &= (grow != 0.0) | (need <= 0.0)
-    hit = feasible & (s_lo <= s_hi)
-    return miss, hit
+    hit = box_u[None, :] <= v_each
+    for tl, th, bl, bh, axis in ((TLX, THX, BLX, BHX, 0), (TLY, THY, BLY, BHY, 1)):
+        low, high = boxes[None, :, 0, axis], boxes[None, :, 1, axis]
+        bottom_lo, bottom_hi = b[:, bl][:, None], b[:, bh][:, None]
+        grow_lo, grow_hi = b[:, tl][:, None] - bottom_lo, b[:, th][:, None] - bottom_hi
+        lo_u, hi_u = bottom_lo + grow_lo * s_u, bottom_hi + grow_hi * s_u
+        lo_v, hi_v = bottom_lo + grow_lo * s_v, bottom_hi + grow_hi * s_v
+        miss |= (np.minimum(lo_u, lo_v) > high + eps) | (np.maximum(hi_u, hi_v) < low - eps)
+        lo_e, hi_e = bottom_lo + grow_lo * s_each, bottom_hi + grow_hi * s_each
+        hit &= (np.maximum(lo_u, lo_e) >= low + eps) & (np.minimum(hi_u, hi_e) <= high - eps)
+    return miss, hit & ~miss
 
 
 def _morton(ix, iy, bits):

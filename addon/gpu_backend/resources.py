@@ -82,7 +82,8 @@ def beam_proxy_shader():
     info = gpu.types.GPUShaderCreateInfo()
     _beam_defines(info)
     iface = gpu.types.GPUStageInterfaceInfo("cv_beam_iface")
-    iface.flat("INT", "v_beam")
+    for k in range(5):
+        iface.flat("VEC4", f"v_t{k}")
     info.vertex_in(0, "VEC3", "corner")
     info.vertex_out(iface)
     info.push_constant("MAT4", "VP")
