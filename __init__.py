@@ -1,10 +1,10 @@
 """Caustic Volumes: refractive water caustics for Blender (extension entry point)."""
 
 from .addon import cli, props, ui
-from . import operators
+from .operators import bake
 
 # Registered in this order, unregistered in reverse.
-_modules = (props, operators, ui, cli)
+_modules = (props, bake, ui, cli)
 
 
 def register():
