@@ -103,7 +103,7 @@ def bin_points(beams, positions, pair_budget=2_000_000):
     pair_cells, pair_beams = [], []
     step = max(1, pair_budget // max(16 * len(grid.occupied_slabs), 1))
     for start in range(0, len(beams), step):
-        beam, keys = grid._beam_cells(start, min(start + step, len(beams)))
+        beam, keys = grid.beam_cells(start, min(start + step, len(beams)))
         slot = np.searchsorted(occupied, keys)
         hit = (slot < len(occupied)) & (occupied[np.minimum(slot, len(occupied) - 1)] == keys)
         pair_cells.append(slot[hit])
@@ -209,7 +209,6 @@ class _PointGrid:
         self.sorted_keys = keys[order]
         self.order = order
         self.first_usable = int(np.searchsorted(self.sorted_keys, 0))
-        self._pairs_per_beam = None
 
     def _sheared(self, xy, z):
         return xy - z[:, None] * self.shear[None, :]
@@ -222,7 +221,7 @@ class _PointGrid:
         s = np.floor((z - self.z_lo) / self.slab_height).astype(np.int64)
         return np.clip(s, 0, self.slabs - 1)
 
-    def _beam_cells(self, start, stop):
+    def beam_cells(self, start, stop):
         """(beam index, cell key) for beams[start:stop] over every occupied slab they reach."""
         top = self.beams.top[start:stop]
         dirs = self.beams.directions[start:stop]
@@ -252,7 +251,7 @@ class _PointGrid:
         step = max(1, pair_budget // max(16 * len(self.occupied_slabs), 1))
         for start in range(0, len(self.beams), step):
             stop = min(start + step, len(self.beams))
-            beam, keys = self._beam_cells(start, stop)
+            beam, keys = self.beam_cells(start, stop)
             lo = np.searchsorted(self.sorted_keys, keys, side="left")
             hi = np.searchsorted(self.sorted_keys, keys, side="right")
             counts = hi - lo
@@ -263,7 +262,6 @@ class _PointGrid:
         beam, lo, counts = chunk
         owner, rank = expand_ranges(counts)
         return beam[owner], self.order[lo[owner] + rank]
-
 
 
 def _best_cell_size(beam_size, beam_count, point_count, extent):
