@@ -26,7 +26,9 @@ class BeamSet:
     directions: (M, 3, 3) unit refracted directions dᵢ (dᵢ.z < 0).
     power:      (M,) flux entering each triangle, W (for a white light of unit colour).
     colour:     (3,) the light's linear RGB colour; the RGB flux is power ⊗ colour.
-    vertex_ids: (M, 3) water vertex indices (shared edges are recognised by them).
+    vertex_ids: (M, 3) water vertex indices (shared edges are recognised by them); a
+        duplicate vertex (same position and normal as a lower-numbered one) gets that
+        vertex's index, so an edge between duplicates is still shared exactly.
     flat_direction: (3,) refracted direction through flat water, for ``intensity`` mode.
     """
 
@@ -78,6 +80,9 @@ def build_beams(vertices, triangles, normals, light, ior):
     degenerate (zero-area) triangle or a refracted direction too shallow to go
     down (see ``MIN_DOWNWARD``) are dropped. Φ = mean over corners of
     (Eᵢ·Tᵢ·max(0, lᵢ·A)), A the triangle's area vector: S·T̄·max(0, l·A) for a sun.
+    Light arriving from at or below the water's mean plane (lᵢ.z ≤ 0: a sun at or below
+    the horizon or under the water) does not enter: steep wave faces could face it, but
+    the water around them shadows them (no self-shadowing is modelled otherwise).
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     triangles = np.asarray(triangles, dtype=np.int64)
@@ -91,6 +96,7 @@ def build_beams(vertices, triangles, normals, light, ior):
 
     to_light, irradiance = light.incident(vertices)
     directions, _, transmittance = refract_into_water(to_light, normals, ior)
+    irradiance = np.where(to_light[:, 2] > 0.0, irradiance, 0.0)
 
     corner_flux = (irradiance * transmittance)[triangles] * np.maximum(
         0.0, np.einsum("tcj,tj->tc", to_light[triangles], area_vectors))
@@ -102,5 +108,41 @@ def build_beams(vertices, triangles, normals, light, ior):
 
     flat_to_light, _ = light.incident(np.zeros((1, 3)))
     flat_dir, _, _ = refract_into_water(flat_to_light, np.array([[0.0, 0.0, 1.0]]), ior)
+    ids = canonical_vertex_ids(vertices, normals)[triangles[keep]]
     return BeamSet(vertices[triangles][keep], beam_dirs[keep], power[keep],
-                   np.asarray(light.colour, dtype=np.float64), triangles[keep], flat_dir[0])
+                   np.asarray(light.colour, dtype=np.float64), ids, flat_dir[0])
+
+
+def canonical_vertex_ids(vertices, normals):
+    """For each vertex, the lowest index of a vertex with the same position and normal (V,).
+
+    Meshes with split edges (imported, or an Edge Split) hold duplicate vertices; beams
+    recognise a shared edge by its vertex ids (the tie rule for points exactly on an
+    edge), so duplicates must share one id or such points are counted twice. One sort of
+    a 64-bit hash of the 6 coordinates (≈ 0.5 s for 4 M vertices); rows are compared exactly.
+    """
+    count = len(vertices)
+    key = np.ascontiguousarray(np.concatenate([vertices, normals], axis=1) + 0.0)  # −0 → +0
+    bits = key.view(np.uint64)
+    h = np.zeros(count, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for column in range(bits.shape[1]):
+            h = (h ^ bits[:, column]) * np.uint64(0x100000001B3)
+            h ^= h >> np.uint64(29)
+    order = np.argsort(h)
+    sorted_h = h[order]
+    maybe = sorted_h[1:] == sorted_h[:-1]
+    if not maybe.any():
+        return np.arange(count, dtype=np.int64)
+    sorted_key = key[order]
+    same = maybe & np.all(sorted_key[1:] == sorted_key[:-1], axis=1)
+    if (maybe & ~same).any():  # a hash collision between different rows: sort the rows themselves
+        order = np.lexsort(key.T[::-1])
+        sorted_key = key[order]
+        same = np.all(sorted_key[1:] == sorted_key[:-1], axis=1)
+    start = np.concatenate([[True], ~same])
+    group = np.cumsum(start) - 1
+    first = np.minimum.reduceat(order, np.flatnonzero(start))  # lowest index of each run
+    ids = np.empty(count, dtype=np.int64)
+    ids[order] = first[group]
+    return ids

@@ -29,6 +29,7 @@ MODES = (VECTOR, INTENSITY)
 
 _EDGES = ((1, 2), (2, 0), (0, 1))  # edge opposite corner k: (a, b)
 MAX_CONCENTRATION = 1e4  # C: a beam's flux density is capped at C × its density at the surface
+FLOAT32_PAD = 1e-6  # relative widening of each beam's cells (≈ 8 float32 ulps)
 
 
 def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=2_000_000):
@@ -122,7 +123,8 @@ def _beams_reaching(beams, positions):
     z_top = np.minimum(beams.top[:, :, 2].max(axis=1), hi[2])
     reach = z_top >= lo[2]
     corners = np.concatenate([beams.cross_section(lo[2]), beams.cross_section(z_top)], axis=1)
-    reach &= np.all(corners.max(axis=1) >= lo[:2], axis=1) & np.all(corners.min(axis=1) <= hi[:2], axis=1)
+    pad = FLOAT32_PAD * max(float(np.abs(positions).max()), float(np.abs(beams.top).max()))  # as in _PointGrid
+    reach &= np.all(corners.max(axis=1) >= lo[:2] - pad, axis=1) & np.all(corners.min(axis=1) <= hi[:2] + pad, axis=1)
     return beams if reach.all() else beams.subset(reach)
 
 
@@ -200,6 +202,11 @@ class _PointGrid:
             self.cell *= 2.0
             cells = np.maximum(np.ceil(extent / self.cell), 1).astype(np.int64)
         self.cells = cells
+        # Beams list the cells their sections cover, widened by the float32 rounding of
+        # the GPU's test (points and sections in float32): a point rounded across a cell
+        # boundary must still find the beam that holds it there (else holes on grid lines).
+        scale = max(float(np.abs(uv[usable]).max(initial=0.0)), float(np.abs(beams.top).max()), self.cell)
+        self.pad = FLOAT32_PAD * scale
         cx, cy = self._cell_of(uv)
         slab = self._slab_of(z)
         keys = (slab * cells[1] + cy) * cells[0] + cx
@@ -235,8 +242,8 @@ class _PointGrid:
             q = top[:, None, :, :2] + dirs[:, None, :, :2] * t[..., None]  # (n, K, 3, 2)
             corners.append(q - zz[:, :, None, None] * self.shear)
         corners = np.concatenate(corners, axis=2)  # (n, K, 6, 2) in sheared coordinates
-        lo = np.floor((corners.min(axis=2) - self.uv_lo) / self.cell).astype(np.int64)
-        hi = np.floor((corners.max(axis=2) - self.uv_lo) / self.cell).astype(np.int64)
+        lo = np.floor((corners.min(axis=2) - self.pad - self.uv_lo) / self.cell).astype(np.int64)
+        hi = np.floor((corners.max(axis=2) + self.pad - self.uv_lo) / self.cell).astype(np.int64)
         lo = np.maximum(lo, 0)
         hi = np.minimum(hi, self.cells - 1)
         hi[z1 < z0[None, :]] = -1  # slabs above the beam's top: nothing
