@@ -21,25 +21,33 @@ beams' q_i(Z) at height Z and that of their q_i(z_bottom) at z_bottom (8 corners
 cross-section at height z is the rectangle interpolated linearly between the two, which
 holds the cross-section of every beam below it.
 
-Culling and clamping (``cull_and_clamp``) go top-down, one numpy pass per level:
+Culling and clamping (``cull_and_clamp``) go top-down, one numpy pass per level. What
+they compute, per beam (the flat mode's tests, ``hierarchical=False``):
 
-- frustum: a node wholly outside one plane is culled with all its beams; a plane the node
-  is wholly inside is not tested again below it. The beam-level test is "culled when all
-  six bounding points are outside one plane"; node decisions reproduce it bit for bit
-  (the rectangles are exact min/max of the beams' points and the plane value is monotone
-  in each coordinate even in floating point).
 - receivers' boxes: a beam hits a box when, over the box's height range clipped to
-  [z_bottom, beam top], the xy bounding box of its cross-sections overlaps the box's xy.
-  A node misses a box when its parent beam's slab misses it; it hits it for all its beams
-  when its cross-section lies inside the box at some height that every one of its beams
-  reaches. Both node decisions keep a margin of ``MARGIN`` × the scene's size, so they
-  agree with the beam-level test despite rounding.
-- a beam's clamped span [z_lo, z_hi] is the hull of its hit boxes' height ranges, clipped
-  to [z_bottom, beam top]; beams that hit no box are dropped.
+  [z_bottom, beam top], the xy bounding box of its cross-sections overlaps the box's xy
+  (6 points: the cross-sections at both ends). Its clamped span [z_lo, z_hi] is the hull
+  of its hit boxes' height ranges, so clipped; a beam that hits no box is dropped.
+- frustum: a beam is culled when its *piece* (the beam between z_lo and z_hi: six corners
+  q_i(z_lo), q_i(z_hi)) is wholly outside one plane. Culling the clamped piece rather than
+  the whole beam is tighter (a beam that only lights the floor is culled where the floor
+  is out of view) and makes the planes decisive for whole nodes. The flat mode first drops
+  whole beams outside a plane (a cheap pre-cull that cannot change the result).
 
-``hierarchical=False`` runs the same beam-level tests on every beam (the flat reference of
-the paper's §4.1, kept as the benchmark baseline); both modes return the same beams and the
-same spans. No Python loop runs over nodes or beams: only over levels, planes and boxes.
+The hierarchy decides whole nodes where it can, and tests beams only in undecided leaves:
+
+- a node misses a box when its parent beam's slab misses it; it hits it for every beam when
+  each of the beam-level test's four overlap conditions holds for its whole cross-section at
+  one height every beam under it reaches (the paper's "parent beam inside the box at some
+  depth"; a wall, a box of zero thickness, is hit that way too);
+- a node is culled when its parent beam's piece over the heights its beams may be drawn at
+  (from its hit and undecided boxes) is outside a plane; a plane it is wholly inside is not
+  tested again below it;
+- node decisions keep a margin of ``MARGIN`` × the scene's size, so they imply the
+  beam-level results despite rounding: both modes return the same beams and the same spans,
+  bit for bit.
+
+No Python loop runs over nodes or beams: only over levels, planes and boxes.
 """
 
 import time
@@ -51,7 +59,7 @@ from .ranges import expand_ranges
 
 LEAF_SIZE = 32  # target triangles per leaf
 MIN_BUCKETS_PER_SIDE = 4  # buckets along the water's shorter side (at least)
-MARGIN = 1e-9  # node-level box decisions keep this margin, relative to the scene's size
+MARGIN = 1e-9  # node-level decisions keep this margin, relative to the scene's size
 
 # Columns of a level's node bounds: top rectangle at Z, bottom rectangle at z_bottom,
 # lowest and highest beam top (m).
@@ -209,7 +217,7 @@ class BeamHierarchy:
         built); z_bottom: the deepest height a receiver needs (m, water frame). Returns self.
         """
         started = time.perf_counter()
-        frame = _Frame(beams, float(z_bottom))
+        frame = _Frame(beams, float(z_bottom), self._frame)
         beams_done = time.perf_counter()
         if frame.count and int(beams.vertex_ids.max()) >= self.vertex_count:
             raise ValueError("beam vertex ids exceed the mesh this hierarchy was built for")
@@ -229,7 +237,9 @@ class BeamHierarchy:
         frame.order = cache.order
         # Per-beam extremes (10, M), all as minima (maxima negated); reduced first over runs
         # of consecutive beams in one leaf (long runs in a grid mesh), then over each leaf.
-        per_beam = np.empty((10, frame.count))
+        if frame.per_beam is None:
+            frame.per_beam = np.empty((10, frame.count))
+        per_beam = frame.per_beam
         for lo_row, hi_row, x in ((TLX, THX, frame.qtx), (TLY, THY, frame.qty),
                                   (BLX, BHX, frame.qbx), (BLY, BHY, frame.qby)):
             np.minimum(np.minimum(x[0], x[1], out=per_beam[lo_row]), x[2], out=per_beam[lo_row])
@@ -250,7 +260,8 @@ class BeamHierarchy:
             frame.levels.append((m, c, cache.starts[:: 4 ** (self.depth - level)]))
         root = mins[0][level_counts[0] > 0]
         extent = np.abs(root[:, :BHY + 1]).max() if len(root) else 0.0
-        frame.eps = MARGIN * max(extent, abs(frame.z_top), abs(frame.z_bottom), 1e-30)
+        frame.scale = max(extent, abs(frame.z_top), abs(frame.z_bottom), 1e-30)
+        frame.eps = MARGIN * frame.scale
 
     @property
     def z_bottom(self):
@@ -302,8 +313,8 @@ class BeamHierarchy:
         hierarchical mode ``node_tests``, ``nodes_outside``, ``nodes_inside`` (wholly outside
         a plane / newly inside every plane), ``node_box_hits``, ``node_box_misses`` (pairs
         decided for all their beams), ``nodes_no_receiver``, ``nodes_decided`` (drawn
-        without beam-level tests), ``leaves_tested``; in the flat mode ``visible`` (beams
-        inside the frustum).
+        without beam-level tests), ``leaves_tested``; in the flat mode ``visible`` (beams not
+        wholly outside a plane: the view's visible fraction, before receivers count).
         """
         f = self._frame
         if f is None:
@@ -333,11 +344,13 @@ class BeamHierarchy:
 
     def _flat(self, planes, boxes, stats):
         f = self._frame
-        culled = np.zeros(f.count, dtype=bool)
-        for plane in planes:
-            culled |= f.outside(plane, None)
+        margins = _plane_margins(planes, f.scale)
+        # Whole beams outside a plane (by the margin) first: their pieces are outside too.
+        outside = np.zeros(f.count, dtype=bool)
+        for plane, margin in zip(planes, margins):
+            outside |= f.outside(plane, margin)
         stats["beam_plane_tests"] = f.count * len(planes)
-        visible = np.flatnonzero(~culled)
+        visible = np.flatnonzero(~outside)
         stats["visible"] = len(visible)
         arrays = f.box_arrays(None if len(visible) == f.count else visible)
         z_lo = np.full(len(visible), np.inf)
@@ -348,42 +361,57 @@ class BeamHierarchy:
             z_hi = np.where(hit, np.maximum(z_hi, v), z_hi)
         stats["beam_box_tests"] = len(visible) * len(boxes)
         keep = z_lo <= z_hi
-        return CullResult(visible[keep], z_lo[keep], z_hi[keep], stats)
+        if not keep.all():
+            keep = np.flatnonzero(keep)
+            arrays = [np.take(a, keep, axis=-1) for a in arrays]
+            visible, z_lo, z_hi = visible[keep], z_lo[keep], z_hi[keep]
+        rows = visible
+        culled = np.zeros(len(rows), dtype=bool)
+        if len(planes):
+            piece = _piece(*arrays[:4], z_lo, z_hi, f.z_bottom)
+            for plane in planes:
+                culled |= _piece_outside(piece, plane)
+        stats["beam_plane_tests"] += len(rows) * len(planes)
+        return CullResult(rows[~culled], z_lo[~culled], z_hi[~culled], stats)
 
     def _hierarchical(self, planes, boxes, stats):
         f = self._frame
         count_k, count_b = len(planes), len(boxes)
+        margins = _plane_margins(planes, f.scale)
         box_u = np.maximum(f.z_bottom, boxes[:, 0, 2])  # lowest height a beam can meet a box at
         box_top = boxes[:, 1, 2]
         for key in ("node_tests", "nodes_outside", "nodes_inside", "node_box_hits", "node_box_misses",
                     "nodes_no_receiver", "nodes_decided", "leaves_tested"):
             stats[key] = 0
-        bounds0, counts0, _ = f.levels[0]
-        nodes = np.flatnonzero(counts0 > 0)
+        nodes = np.flatnonzero(f.levels[0][1] > 0)
         open_planes = np.ones((len(nodes), count_k), dtype=bool)
         state = np.full((len(nodes), count_b), OPEN, dtype=np.int8)
         decided = []  # (level, nodes, hit mask) of nodes drawn whole
         leaves = None
         for level in range(self.depth + 1):
-            bounds, counts, _ = f.levels[level]
-            b = bounds[nodes]
+            b = f.levels[level][0][nodes]
             stats["node_tests"] += len(nodes)
-            culled = np.zeros(len(nodes), dtype=bool)
-            if count_k:
-                was_open = open_planes.any(axis=1)
-                fmin, fmax = _node_plane_range(b, planes, f.z_top, f.z_bottom)
-                culled = (open_planes & (fmax < 0.0)).any(axis=1)
-                open_planes &= ~(fmin >= 0.0)
-                stats["nodes_outside"] += int(culled.sum())
-                stats["nodes_inside"] += int((was_open & ~open_planes.any(axis=1) & ~culled).sum())
             undecided = state == OPEN
             miss, hit = _node_box_tests(b, boxes, box_u, f.z_top, f.z_bottom, f.eps)
             state[undecided & miss] = MISS
             state[undecided & hit] = HIT
             stats["node_box_misses"] += int((undecided & miss).sum())
             stats["node_box_hits"] += int((undecided & hit).sum())
-            no_receiver = (state == MISS).all(axis=1) & ~culled
+            reach = state != MISS
+            no_receiver = ~reach.any(axis=1)
             stats["nodes_no_receiver"] += int(no_receiver.sum())
+            culled = np.zeros(len(nodes), dtype=bool)
+            if count_k:
+                # The piece of the parent beam over the heights its beams may be drawn at.
+                z_lo = np.where(reach, box_u, np.inf).min(axis=1)
+                z_hi = np.minimum(b[:, ZMAX], np.where(reach, box_top, -np.inf).max(axis=1))
+                z_lo[no_receiver] = z_hi[no_receiver] = f.z_bottom  # dropped below anyway
+                was_open = open_planes.any(axis=1)
+                fmin, fmax = _node_plane_range(b, planes, z_lo, z_hi, f.z_top, f.z_bottom)
+                culled = (open_planes & (fmax < -margins)).any(axis=1) & ~no_receiver
+                open_planes &= ~(fmin >= margins)
+                stats["nodes_outside"] += int(culled.sum())
+                stats["nodes_inside"] += int((was_open & ~open_planes.any(axis=1) & ~culled & ~no_receiver).sum())
             alive = ~culled & ~no_receiver
             done = alive & ~open_planes.any(axis=1) & ~(state == OPEN).any(axis=1)
             if done.any():
@@ -401,7 +429,7 @@ class BeamHierarchy:
         stats["nodes_decided"] = sum(len(n) for _, n, _ in decided)
 
         parts = [self._emit_decided(decided, box_u, box_top)]
-        if leaves is not None and len(leaves[0]) and level == self.depth:
+        if len(leaves[0]):
             stats["leaves_tested"] = len(leaves[0])
             parts.append(self._test_leaf_beams(*leaves, planes, boxes, box_u, box_top, stats))
         rows = np.concatenate([p[0] for p in parts])
@@ -422,30 +450,38 @@ class BeamHierarchy:
         return rows, node_lo[owner], np.minimum(f.ztop[rows], node_hi[owner])
 
     def _test_leaf_beams(self, leaves, open_planes, state, planes, boxes, box_u, box_top, stats):
-        """Beam-level tests for the beams of leaves that are still undecided."""
+        """Beam-level tests of the open (leaf, box) and (leaf, plane) pairs, on the beams of
+        those leaves only; the pairs decided for a whole leaf carry over to its beams."""
         f = self._frame
         _, counts, starts = f.levels[self.depth]
-        owner, rank = expand_ranges(counts[leaves])
-        rows = f.order[starts[leaves][owner] + rank]
-        culled = np.zeros(len(rows), dtype=bool)
-        for k, plane in enumerate(planes):
-            idx = np.flatnonzero(open_planes[owner, k])
-            if len(idx):
-                culled[idx[f.outside(plane, rows[idx])]] = True
-            stats["beam_plane_tests"] += len(idx)
+        counts, starts = counts[leaves], starts[leaves]
+        offsets = np.cumsum(counts) - counts  # first position of each leaf's beams below
+        owner, rank = expand_ranges(counts)
+        rows = f.order[starts[owner] + rank]
         hits = state == HIT
         z_lo = np.where(hits, box_u, np.inf).min(axis=1)[owner]
         z_hi = np.minimum(f.ztop[rows], np.where(hits, box_top, -np.inf).max(axis=1)[owner])
+
+        def positions(leaf_mask):  # positions in ``rows`` of the beams of the masked leaves
+            chosen = np.flatnonzero(leaf_mask)
+            which, rank = expand_ranges(counts[chosen])
+            return offsets[chosen][which] + rank
+
         for k, box in enumerate(boxes):
-            idx = np.flatnonzero((state[owner, k] == OPEN) & ~culled)
+            idx = positions(state[:, k] == OPEN)
             stats["beam_box_tests"] += len(idx)
-            if not len(idx):
-                continue
-            hit, u, v = _box_test(*f.box_arrays(rows[idx]), f.z_bottom, box)
-            h = idx[hit]
-            z_lo[h] = np.minimum(z_lo[h], u)
-            z_hi[h] = np.maximum(z_hi[h], v[hit])
-        keep = ~culled & (z_lo <= z_hi)
+            if len(idx):
+                hit, u, v = _box_test(*f.box_arrays(rows[idx]), f.z_bottom, box)
+                h = idx[hit]
+                z_lo[h] = np.minimum(z_lo[h], u)
+                z_hi[h] = np.maximum(z_hi[h], v[hit])
+        keep = z_lo <= z_hi
+        for k, plane in enumerate(planes):
+            idx = positions(open_planes[:, k])
+            idx = idx[keep[idx]]
+            stats["beam_plane_tests"] += len(idx)
+            if len(idx):
+                keep[idx[_piece_outside(f.piece(rows[idx], z_lo[idx], z_hi[idx]), plane)]] = False
         return rows[keep], z_lo[keep], z_hi[keep]
 
 
@@ -475,42 +511,71 @@ class _Frame:
     """Per-frame arrays: beam bounding points (beam order, one row per corner: (3, M)) and
     the levels' node bounds."""
 
-    def __init__(self, beams, z_bottom):
-        self.count = len(beams)
+    def __init__(self, beams, z_bottom, previous=None):
+        """``previous``: the frame this one replaces; its arrays are reused when the beam
+        count is the same (fresh allocations of this size cost page faults every frame)."""
+        self.count = m = len(beams)
         self.z_bottom = z_bottom
+        reuse = previous is not None and previous.count == m
+        buf = (lambda name: getattr(previous, name)) if reuse else (lambda name: np.empty((3, m)))
         top = np.asarray(beams.top, dtype=np.float64).transpose(2, 1, 0)  # (xyz, corner, M)
         dirs = np.asarray(beams.directions, dtype=np.float64).transpose(2, 1, 0)
         pz, dz = top[2], dirs[2]
-        self.ztop = _max3(pz) if self.count else np.zeros(0)
-        self.z_top = float(self.ztop.max()) if self.count else z_bottom
-        t = (z_bottom - pz) / dz  # as BeamSet.cross_section computes it
-        self.gx = dirs[0] / dz  # dx/dz, dy/dz of each corner's ray (3, M)
-        self.gy = dirs[1] / dz
-        self.qbx = top[0] + dirs[0] * t  # q_i(z_bottom) (3, M)
-        self.qby = top[1] + dirs[1] * t
+        self.ztop = previous.ztop if reuse else np.empty(m)
+        if m:
+            np.maximum(np.maximum(pz[0], pz[1], out=self.ztop), pz[2], out=self.ztop)
+        self.z_top = float(self.ztop.max()) if m else z_bottom
         rise = self.z_top - z_bottom
-        self.qtx = self.qbx + self.gx * rise  # q_i(Z) (3, M)
-        self.qty = self.qby + self.gy * rise
+        self.gx, self.gy = buf("gx"), buf("gy")  # dx/dz, dy/dz of each corner's ray (3, M)
+        self.qbx, self.qby = buf("qbx"), buf("qby")  # q_i(z_bottom) (3, M)
+        self.qtx, self.qty = buf("qtx"), buf("qty")  # q_i(Z) (3, M)
+        t = self.qtx  # scratch: t = (z_bottom − p.z)/d.z, as BeamSet.cross_section computes it
+        np.divide(np.subtract(z_bottom, pz, out=t), dz, out=t)
+        for g, qb, qt, axis in ((self.gx, self.qbx, self.qtx, 0), (self.gy, self.qby, self.qty, 1)):
+            np.divide(dirs[axis], dz, out=g)
+            np.multiply(dirs[axis], t, out=qb)
+            np.add(top[axis], qb, out=qb)
+        for g, qb, qt in ((self.gx, self.qbx, self.qtx), (self.gy, self.qby, self.qty)):
+            np.multiply(g, rise, out=qt)
+            np.add(qb, qt, out=qt)
+        self.per_beam = previous.per_beam if reuse and previous.per_beam is not None else None
         self.levels = []
         self.order = self.leaf = None
-        self.eps = 0.0
+        self.eps = self.scale = 0.0
 
-    def outside(self, plane, rows):
-        """(n,) beams ``rows`` (all if None) with all six bounding points outside ``plane``."""
+    def outside(self, plane, margin):
+        """(M,) beams whose six bounding points are all more than ``margin`` outside ``plane``."""
         a, b, c, d = plane
         e_top, e_bottom = c * self.z_top + d, c * self.z_bottom + d
-        if rows is None:
-            qtx, qty, qbx, qby = self.qtx, self.qty, self.qbx, self.qby
-        else:
-            qtx, qty, qbx, qby = self.qtx[:, rows], self.qty[:, rows], self.qbx[:, rows], self.qby[:, rows]
-        top = _max3(a * qtx + b * qty + e_top)
-        bottom = _max3(a * qbx + b * qby + e_bottom)
-        return np.maximum(top, bottom) < 0.0
+        top = _max3(a * self.qtx + b * self.qty + e_top)
+        bottom = _max3(a * self.qbx + b * self.qby + e_bottom)
+        return np.maximum(top, bottom) < -margin
+
+    def piece(self, rows, z_lo, z_hi):
+        """Corners of the pieces of beams ``rows`` between heights z_lo and z_hi (n,)."""
+        return _piece(*self.box_arrays(rows)[:4], z_lo, z_hi, self.z_bottom)
 
     def box_arrays(self, rows):
         if rows is None:
             return self.qbx, self.qby, self.gx, self.gy, self.ztop
-        return self.qbx[:, rows], self.qby[:, rows], self.gx[:, rows], self.gy[:, rows], self.ztop[rows]
+        take = lambda a: np.take(a, rows, axis=-1)  # noqa: E731 (faster than a[:, rows])
+        return take(self.qbx), take(self.qby), take(self.gx), take(self.gy), take(self.ztop)
+
+
+def _piece(qbx, qby, gx, gy, z_lo, z_hi, z_bottom):
+    """Corners of beam pieces between heights z_lo and z_hi (n,): x, y (3, n) at z_lo, then
+    at z_hi, and the two heights."""
+    rise_lo, rise_hi = z_lo - z_bottom, z_hi - z_bottom
+    return (qbx + gx * rise_lo, qby + gy * rise_lo, qbx + gx * rise_hi, qby + gy * rise_hi, z_lo, z_hi)
+
+
+def _piece_outside(piece, plane):
+    """(n,) pieces (``_Frame.piece``) with all six corners outside ``plane``."""
+    x_lo, y_lo, x_hi, y_hi, z_lo, z_hi = piece
+    a, b, c, d = plane
+    low = _max3(a * x_lo + b * y_lo) + (c * z_lo + d)
+    high = _max3(a * x_hi + b * y_hi) + (c * z_hi + d)
+    return np.maximum(low, high) < 0.0
 
 
 def _max3(x):
@@ -541,18 +606,30 @@ def _box_test(qbx, qby, gx, gy, ztop, z_bottom, box):
     return hit, u, v
 
 
-def _node_plane_range(b, planes, z_top, z_bottom):
-    """(min, max) (A, K) over each node's parent-beam corners of every plane's value."""
+def _node_plane_range(b, planes, z_lo, z_hi, z_top, z_bottom):
+    """(min, max) (A, K) of every plane's value over each parent beam's piece between the
+    heights z_lo and z_hi (A,): the corners of its cross-section rectangles there."""
     a, bb, c, d = (planes[:, i][None, :] for i in range(4))
-    e_top, e_bottom = c * z_top + d, c * z_bottom + d
     pos_a, pos_b = a >= 0.0, bb >= 0.0
-    ranges = []
-    for lx, hx, ly, hy, e in ((TLX, THX, TLY, THY, e_top), (BLX, BHX, BLY, BHY, e_bottom)):
-        x_lo, x_hi, y_lo, y_hi = (b[:, i][:, None] for i in (lx, hx, ly, hy))
-        f_max = a * np.where(pos_a, x_hi, x_lo) + bb * np.where(pos_b, y_hi, y_lo) + e
-        f_min = a * np.where(pos_a, x_lo, x_hi) + bb * np.where(pos_b, y_lo, y_hi) + e
-        ranges.append((f_min, f_max))
-    return np.minimum(ranges[0][0], ranges[1][0]), np.maximum(ranges[0][1], ranges[1][1])
+    rise = z_top - z_bottom
+    f_min = f_max = None
+    for z in (z_lo, z_hi):
+        s = ((z - z_bottom) / rise)[:, None]
+        x_lo = b[:, BLX][:, None] + (b[:, TLX] - b[:, BLX])[:, None] * s
+        x_hi = b[:, BHX][:, None] + (b[:, THX] - b[:, BHX])[:, None] * s
+        y_lo = b[:, BLY][:, None] + (b[:, TLY] - b[:, BLY])[:, None] * s
+        y_hi = b[:, BHY][:, None] + (b[:, THY] - b[:, BHY])[:, None] * s
+        e = c * z[:, None] + d
+        hi = a * np.where(pos_a, x_hi, x_lo) + bb * np.where(pos_b, y_hi, y_lo) + e
+        lo = a * np.where(pos_a, x_lo, x_hi) + bb * np.where(pos_b, y_lo, y_hi) + e
+        f_min = lo if f_min is None else np.minimum(f_min, lo)
+        f_max = hi if f_max is None else np.maximum(f_max, hi)
+    return f_min, f_max
+
+
+def _plane_margins(planes, scale):
+    """(K,) margin of node-level plane decisions: ``MARGIN`` × the plane's value scale."""
+    return MARGIN * (np.abs(planes[:, :3]).sum(axis=1) * scale + np.abs(planes[:, 3]))
 
 
 def _node_box_tests(b, boxes, box_u, z_top, z_bottom, eps):

@@ -123,8 +123,69 @@ def nan_at_frame_2():
     water.keyframe_insert("location", index=2, frame=2)
 
 
+def ngon_water():
+    """The water is one 32-gon disc (r = 1.8 m) plus three loose vertices and a fin: a
+    face standing on one of the disc's edges (a non-manifold edge, tilted out of the sun)."""
+    flat()
+    old = bpy.data.objects["Water"]
+    mesh = bpy.data.meshes.new("NgonWater")
+    ring = [(1.8 * math.cos(2 * math.pi * k / 32), 1.8 * math.sin(2 * math.pi * k / 32), 0.0) for k in range(32)]
+    loose = [(5.0, 5.0, 0.0), (5.0, 6.0, 0.0), (6.0, 5.0, 0.0)]
+    fin = [(ring[0][0], ring[0][1], -0.3), (ring[1][0], ring[1][1], -0.3)]
+    mesh.from_pydata(ring + loose + fin, [], [list(range(32)), [0, 1, 36, 35]])
+    old.data = mesh
+
+
+def sun_below_horizon():
+    flat()
+    bpy.data.objects["Sun"].rotation_euler = (0.0, math.radians(100.0), 0.0)
+
+
+def water_moves_far():
+    """Frames 1 and 3: the water over the floor; frame 2: 1 km away along +x."""
+    flat()
+    water = bpy.data.objects["Water"]
+    for frame, x in ((1, 0.0), (2, 1000.0), (3, 0.0)):
+        water.location.x = x
+        water.keyframe_insert("location", index=0, frame=frame)
+    for curve in _fcurves(water):
+        for key in curve.keyframe_points:
+            key.interpolation = "CONSTANT"
+
+
+def water_changes_vertex_count():
+    """A Subdivision Surface modifier keyed from 0 levels (frame 1) to 2 (frame 2)."""
+    flat()
+    water = bpy.data.objects["Water"]
+    modifier = water.modifiers.new("Subdivide", "SUBSURF")
+    modifier.subdivision_type = "SIMPLE"
+    for frame, levels in ((1, 0), (2, 2)):
+        modifier.levels = levels
+        modifier.keyframe_insert("levels", frame=frame)
+
+
+def _fcurves(obj):
+    action = obj.animation_data.action
+    if hasattr(action, "fcurves"):
+        return action.fcurves
+    # Blender 5: layered actions keep their curves in channelbags
+    return [c for layer in action.layers for strip in layer.strips for bag in strip.channelbags for c in bag.fcurves]
+
+
+def nan_receiver():
+    flat()
+    bpy.data.objects["Floor"].data.vertices[0].co.x = float("nan")  # Blender clamps inf to FLT_MAX
+
+
+def nan_light():
+    flat()
+    bpy.data.objects["Sun"].location.x = float("nan")
+
+
 SCENES = {f.__name__: f for f in (flat, no_water, two_waters, no_light, two_lights, water_empty,
-                                  water_no_faces, receiver_no_faces, receiver_no_uv, nan_water, area_light, nan_at_frame_2)}
+                                  water_no_faces, receiver_no_faces, receiver_no_uv, nan_water, area_light, nan_at_frame_2,
+                                  ngon_water, sun_below_horizon, water_moves_far, water_changes_vertex_count,
+                                  nan_receiver, nan_light)}
 
 
 def main(out_dir):
