@@ -59,6 +59,8 @@ def build_parser():
     render.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
     render.add_argument("--light", metavar="NAME")
     render.add_argument("--ior", type=float, default=None)
+    render.add_argument("--no-hierarchy", dest="culling", action="store_const", const="flat", default="hierarchical",
+                        help="cull and clamp every beam on its own (the flat reference) instead of by parent beams")
     return parser
 
 
@@ -120,7 +122,8 @@ def _render(args):
         raise CausticInputError(f"output folder '{folder}' is not writable: {error.strerror or error}") from None
     settings = RenderSettings(camera=args.camera, frame=args.frame, out=out, width=args.width, height=args.height,
                               render_pass=args.render_pass, mode=args.mode, ambient=args.ambient,
-                              water=args.water, receivers=args.receivers, light=args.light, ior=args.ior)
+                              water=args.water, receivers=args.receivers, light=args.light, ior=args.ior,
+                              culling=args.culling)
     render(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
     print(f"caustic_volumes: wrote {out}")
     return 0

@@ -34,6 +34,7 @@ class RenderSettings:
     receivers: list = None
     light: str = None
     ior: float = None
+    culling: str = "hierarchical"  # or "flat" (--no-hierarchy), "none"
 
 
 def view_matrices(camera, depsgraph, frame, width, height):
@@ -81,11 +82,11 @@ def render(context, settings, log=print):
     view_proj, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, settings.frame, width, height)
     view_proj, eye = local_view(data.frame, view_proj, eye)
     result = render_view(beams, data.receivers, view_proj, eye, width, height, settings.mode,
-                         settings.render_pass == "shaded", settings.ambient, timed=True)
+                         settings.render_pass == "shaded", settings.ambient, timed=True, culling=settings.culling)
     if not np.all(np.isfinite(result.image)):  # a bug, never bad input
         raise FloatingPointError(f"non-finite pixels in the render of frame {settings.frame}")
     write_exr(settings.out, result.image)
     stages = ", ".join(f"{name} {seconds * 1000:.0f} ms" for name, seconds in result.timing.items())
-    log(f"rendered {settings.camera} frame {settings.frame} ({width}×{height}, {len(beams)} beams, "
-        f"{settings.render_pass}, {settings.mode}) on {renderer}: {stages}")
+    log(f"rendered {settings.camera} frame {settings.frame} ({width}×{height}, {result.drawn} of {len(beams)} "
+        f"beams drawn after {settings.culling} culling, {settings.render_pass}, {settings.mode}) on {renderer}: {stages}")
     return result

@@ -1,5 +1,9 @@
 """Benchmarks: ``./dev bench [bake|accuracy|all] [--frames N] [--resolution PX]``.
 
+culling   culling+clamping time, flat against hierarchical, at 120² … 1000² for the paper's
+          four views, and the hierarchy's update cost (bench/hierarchy.py, no Blender needed)
+frames    whole GPU frames at 1024×768 with flat and hierarchical culling, the four views,
+          with the images compared (they must be the same)
 gpu       GPU camera render at 1024×768 (the paper's Table 2 settings) per stage, fps,
           and the CPU backend at the same pixels (the ratio); GPU vs CPU UV bake
 bake      CPU bake time per frame on the demo pool scene for 120², 160², 200² water
@@ -17,7 +21,7 @@ import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path[:0] = [REPO, os.path.join(REPO, "tests"), os.path.join(REPO, "examples")]
+sys.path[:0] = [REPO, os.path.join(REPO, "tests"), os.path.join(REPO, "examples"), os.path.join(REPO, "bench")]
 
 import numpy as np  # noqa: E402
 
@@ -78,10 +82,10 @@ def bench_gpu(frames, grids=(120, 160, 200), width=1024, height=768):
     if not ok:
         print(f"\nGPU benchmark skipped: {renderer}")
         return
-    print(f"\nGPU camera render on {renderer}, demo pool, {width}×{height}, vector mode, "
-          f"mean of {frames} frame(s); CPU = the CPU backend at the same G-buffer points")
-    print(f"{'water':>8} {'beams':>7} {'upload':>7} {'gbuffer':>7} {'beams':>7} {'compos.':>7} {'readb.':>7} "
-          f"{'GPU s':>7} {'fps':>6} {'CPU s':>7} {'CPU/GPU':>7}")
+    print(f"\nGPU camera render on {renderer}, demo pool, {width}×{height}, vector mode, hierarchical "
+          f"culling, mean of {frames} frame(s); CPU = the CPU backend at the same G-buffer points")
+    print(f"{'water':>8} {'beams':>7} {'drawn':>7} {'cull':>7} {'upload':>7} {'gbuffer':>7} {'beams':>7} "
+          f"{'compos.':>7} {'readb.':>7} {'GPU s':>7} {'fps':>6} {'CPU s':>7} {'CPU/GPU':>7}")
     for grid in grids:
         scene = pool_scene.build(grid)
         roles = resolve_roles(scene)
@@ -101,8 +105,8 @@ def bench_gpu(frames, grids=(120, 160, 200), width=1024, height=768):
             irradiance_at_points(beams, result.positions[result.covered], result.normals[result.covered])
             cpu_seconds += (time.perf_counter() - started) / frames
         gpu_seconds = sum(totals.values())
-        print(f"{grid:>6}² {len(beams):>7} " + " ".join(f"{totals[k]:>7.3f}" for k in
-              ("beam upload", "G-buffer", "beam accumulation", "composite", "readback"))
+        print(f"{grid:>6}² {len(beams):>7} {result.drawn:>7} " + " ".join(f"{totals[k]:>7.3f}" for k in
+              ("cull+clamp", "beam upload", "G-buffer", "beam accumulation", "composite", "readback"))
               + f" {gpu_seconds:>7.3f} {1 / gpu_seconds:>6.2f} {cpu_seconds:>7.3f} {cpu_seconds / gpu_seconds:>7.2f}")
 
     print(f"\nUV bake, demo pool, 7 receivers at 512², {grids[-1]}² water, seconds per frame (frame 1)")
@@ -119,6 +123,62 @@ def bench_gpu(frames, grids=(120, 160, 200), width=1024, height=768):
     for backend, timing in times.items():
         print(f"{backend:>8} " + " ".join(f"{v:>10.3f}" for v in timing.values()) + f" {sum(timing.values()):>8.3f}")
     print(f"CPU/GPU irradiance ratio: {times['cpu']['irradiance'] / times['gpu']['irradiance']:.2f}")
+
+
+def pool_views(grid):
+    """The demo pool at ``grid``² (frame 1) as beams and receivers, and the paper's four views
+    (≈ 100/50/35/25% of the beams visible) as water-local → clip matrices at 1024×768."""
+    import bpy
+    import pool_scene
+
+    import hierarchy as views
+    from addon.core.beams import build_beams
+    from addon.core.hierarchy import BeamHierarchy
+    from addon.gpu_backend.screen import receiver_boxes
+    from addon.scene import read_scene, resolve_roles
+
+    scene = pool_scene.build(grid)
+    scene.frame_set(1)
+    data = read_scene(bpy.context.evaluated_depsgraph_get(), resolve_roles(scene), 1.333)
+    beams = build_beams(data.water.vertices, data.water.triangles, data.water.normals, data.light, data.ior)
+    boxes = receiver_boxes(data.receivers)
+    tree = BeamHierarchy.for_beams(beams).update(beams, float(boxes[:, 0, 2].min()) - 2e-3)
+    fitted = views.paper_views(tree, boxes)
+    matrices = [(name, views.view_matrix(eye, target, fov), np.asarray(eye, float), fraction)
+                for (name, _, fov, fraction), (_, _, eye, target) in zip(fitted, views.VIEWS)]
+    return beams, data.receivers, matrices, tree
+
+
+def bench_frames(sizes=(120, 160, 200, 500, 1000), width=1024, height=768):
+    """Whole GPU frames with flat and hierarchical culling+clamping, the paper's four views."""
+    from addon.gpu_backend import gpu_status
+    from addon.gpu_backend.screen import render_view
+    from helpers import rel_l1
+
+    ok, renderer = gpu_status()
+    if not ok:
+        print(f"\nWhole-frame benchmark skipped: {renderer}")
+        return
+    print(f"\nWhole frames on {renderer}, {width}×{height}, demo pool frame 1, the paper's four views:")
+    print("culling+clamping (the hierarchy's per-frame update included, its per-mesh build not) and whole-frame")
+    print("seconds, flat (per beam) against hierarchical; beams drawn; vis. = fraction of beams in the frustum;")
+    print("'same' = rel-L1 between the two images; 'none' = rel-L1 of hierarchical against no culling at all")
+    print(f"{'water':>8} {'view':>6} {'vis.':>5} {'drawn':>8} {'cull flat':>9} {'cull hier':>9} {'ratio':>6} "
+          f"{'frame flat':>10} {'frame hier':>10} {'ratio':>6} {'same':>8} {'none':>8}")
+    for grid in sizes:
+        beams, receivers, matrices, tree = pool_views(grid)
+        for name, view_proj, eye, fraction in matrices:
+            runs = {}
+            for culling in ("flat", "hierarchical", "none"):
+                started = time.perf_counter()
+                result = render_view(beams, receivers, view_proj, eye, width, height, timed=True, culling=culling,
+                                     hierarchy=tree)
+                runs[culling] = (result, time.perf_counter() - started)
+            flat, hier = runs["flat"], runs["hierarchical"]
+            cull_f, cull_h = flat[0].timing["cull+clamp"], hier[0].timing["cull+clamp"]
+            print(f"{grid:>6}² {name:>6} {fraction:>5.2f} {hier[0].drawn:>8} {cull_f:>9.3f} {cull_h:>9.3f} "
+                  f"{cull_f / cull_h:>6.2f} {flat[1]:>10.3f} {hier[1]:>10.3f} {flat[1] / hier[1]:>6.2f} "
+                  f"{rel_l1(hier[0].image, flat[0].image):>8.1e} {rel_l1(hier[0].image, runs['none'][0].image):>8.1e}")
 
 
 def bench_accuracy(sizes=(50, 100, 200, 400)):
@@ -146,7 +206,10 @@ def bench_accuracy(sizes=(50, 100, 200, 400)):
 
 def main(argv):
     parser = argparse.ArgumentParser(prog="./dev bench")
-    parser.add_argument("what", nargs="?", choices=("bake", "gpu", "accuracy", "all"), default="all")
+    parser.add_argument("what", nargs="?", choices=("bake", "gpu", "frames", "culling", "accuracy", "all"),
+                        default="all")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[120, 160, 200, 500, 1000],
+                        help="water grids for 'frames' and 'culling'")
     parser.add_argument("--frames", type=int, default=3)
     parser.add_argument("--resolution", type=int, default=512)
     args = parser.parse_args(argv)
@@ -155,6 +218,12 @@ def main(argv):
         bench_bake(args.frames, args.resolution)
     if args.what in ("gpu", "all"):
         bench_gpu(args.frames)
+    if args.what in ("culling", "all"):
+        import hierarchy
+
+        hierarchy.main(["--sizes", *map(str, args.sizes)])
+    if args.what in ("frames", "all"):
+        bench_frames(args.sizes)
     if args.what in ("accuracy", "all"):
         bench_accuracy()
 

@@ -116,8 +116,9 @@ def build(grid=120):
     scene.collection.objects.link(sun)
 
     camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    camera.location = (0.0, -6.5, 2.2)
-    camera.rotation_euler = (math.radians(72), 0.0, 0.0)
+    camera.data.lens = 20.0  # mm: wide enough to see the floor, three walls, the sphere and the box
+    camera.location = (0.0, -3.6, 3.4)
+    camera.rotation_euler = (math.radians(40), 0.0, 0.0)
     scene.collection.objects.link(camera)
     scene.camera = camera
     return scene

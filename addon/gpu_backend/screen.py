@@ -14,21 +14,53 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.hierarchy import BeamHierarchy, frustum_planes
 from . import resources
 from .packing import pack_beams
+
+CULLING = ("hierarchical", "flat", "none")
+SPAN_PAD = 1e-3  # m: receiver boxes grown so float32 height tests never clip a receiver
 
 
 @dataclass
 class ViewResult:
     """One rendered view: ``image`` (H, W, 3) float32, bottom row first; ``covered`` (H, W)
     pixels showing a receiver; G-buffer ``positions``/``normals`` (H, W, 3) when asked;
-    ``timing``: seconds per stage."""
+    ``timing``: seconds per stage; ``drawn``: beams drawn after culling and clamping."""
 
     image: np.ndarray
     covered: np.ndarray
     positions: np.ndarray = None
     normals: np.ndarray = None
     timing: dict = field(default_factory=dict)
+    drawn: int = 0
+    cull_stats: dict = field(default_factory=dict)
+
+
+def receiver_boxes(receivers):
+    """Axis-aligned bounding boxes (B, 2, 3) of the receivers in the water frame, m."""
+    return np.stack([np.stack([r.positions.reshape(-1, 3).min(axis=0), r.positions.reshape(-1, 3).max(axis=0)])
+                     for r in receivers])
+
+
+def cull_beams(beams, receivers, view_proj, culling="hierarchical", hierarchy=None):
+    """The beams a view needs and their clamped height spans (paper §3.3).
+
+    culling: ``hierarchical`` (quadtree of parent beams), ``flat`` (the same tests per
+    beam, the paper's reference) or ``none`` (every beam over the full depth).
+    Returns ``(beams, z_top, z_bot, stats, hierarchy)``; pass ``hierarchy`` back in on the
+    next frame of the same water mesh to reuse its preprocess.
+    """
+    boxes = receiver_boxes(receivers)
+    z_bottom = float(boxes[:, 0, 2].min()) - 2 * SPAN_PAD
+    if culling == "none" or not len(beams):
+        return beams, None, np.full(len(beams), z_bottom), {}, hierarchy
+    if hierarchy is None:  # a stale one (another mesh) is only slower, never wrong
+        hierarchy = BeamHierarchy.for_beams(beams)
+    hierarchy.update(beams, z_bottom)
+    rows, z_lo, z_hi, stats = hierarchy.cull_and_clamp(frustum_planes(view_proj), boxes,
+                                                       hierarchical=culling == "hierarchical", pad=SPAN_PAD)
+    return beams.subset(rows), z_hi, z_lo, stats, hierarchy
 
 
 def receiver_batch(receivers):
@@ -67,12 +99,15 @@ class _Targets:
 
 
 def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", shaded=False,
-                ambient=0.0, keep_gbuffer=False, timed=False, depth_cull=True):
+                ambient=0.0, keep_gbuffer=False, timed=False, depth_cull=True, culling="hierarchical",
+                hierarchy=None):
     """Render caustics of ``beams`` on ``receivers`` seen through ``view_proj``.
 
     view_proj: 4×4 water-local → clip matrix (float64, folded before the cast to float32);
     eye: (3,) the camera position in water-local coordinates (m).
-    Returns a ``ViewResult``; with ``timed`` every stage is synchronised and timed.
+    culling, hierarchy: see ``cull_beams`` (pass the water mesh's ``BeamHierarchy`` to keep
+    its preprocess out of the frame). Returns a ``ViewResult``; with ``timed`` every stage
+    is synchronised and timed.
     """
     import gpu
 
@@ -89,8 +124,11 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
             clock[0] = now
 
     vp = resources.matrix_arg(view_proj)
-    deepest = min(float(r.positions[:, :, 2].min()) for r in receivers) - 1e-3
-    beam_tex = resources.texture(pack_beams(beams, z_bot=np.full(len(beams), deepest))) if len(beams) else None
+    started = time.perf_counter()
+    beams, z_top, z_bot, stats, _ = cull_beams(beams, receivers, view_proj, culling, hierarchy)
+    timing["cull+clamp"] = time.perf_counter() - started
+    clock[0] = time.perf_counter()
+    beam_tex = resources.texture(pack_beams(beams, z_top, z_bot)) if len(beams) else None
     lap("beam upload")
 
     gbuffer = resources.gbuffer_shader(False)
@@ -154,7 +192,7 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
 
     out = resources.read_texture(targets.out, height, width)
     nrm = resources.read_texture(targets.nrm, height, width)
-    result = ViewResult(out[:, :, :3].copy(), nrm[:, :, 3] > 0.5, timing=timing)
+    result = ViewResult(out[:, :, :3].copy(), nrm[:, :, 3] > 0.5, timing=timing, drawn=len(beams), cull_stats=stats)
     if keep_gbuffer:
         result.positions = resources.read_texture(targets.pos, height, width)[:, :, :3].copy()
         result.normals = nrm[:, :, :3].copy()
