@@ -36,7 +36,7 @@ class ReceiverMesh:
     uv: np.ndarray
     positions: np.ndarray
     normals: np.ndarray
-    albedo: np.ndarray = None
+    albedo: np.ndarray = field(default_factory=lambda: np.full(3, 0.8))
 
 
 @dataclass

@@ -51,6 +51,8 @@ def cull_beams(beams, receivers, view_proj, culling="hierarchical", hierarchy=No
     Returns ``(beams, z_top, z_bot, stats, hierarchy)``; pass ``hierarchy`` back in on the
     next frame of the same water mesh to reuse its preprocess.
     """
+    if culling not in CULLING:
+        raise ValueError(f"culling must be one of {CULLING}, got {culling!r}")
     boxes = receiver_boxes(receivers)
     z_bottom = float(boxes[:, 0, 2].min()) - 2 * SPAN_PAD
     if culling == "none" or not len(beams):
@@ -99,8 +101,7 @@ class _Targets:
 
 
 def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", shaded=False,
-                ambient=0.0, keep_gbuffer=False, timed=False, depth_cull=True, culling="hierarchical",
-                hierarchy=None):
+                ambient=0.0, keep_gbuffer=False, timed=False, culling="hierarchical", hierarchy=None):
     """Render caustics of ``beams`` on ``receivers`` seen through ``view_proj``.
 
     view_proj: 4×4 water-local → clip matrix (float64, folded before the cast to float32);
@@ -147,7 +148,7 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
 
     with targets.beams.bind():
         targets.beams.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-        if beam_tex is not None and depth_cull:
+        if beam_tex is not None:
             prepass = resources.depth_prepass_shader()
             gpu.state.color_mask_set(False, False, False, False)
             gpu.state.depth_test_set("ALWAYS")
@@ -160,8 +161,7 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
             resources.fullscreen_batch().draw(prepass)
             gpu.state.color_mask_set(True, True, True, True)
             gpu.state.depth_mask_set(False)
-        if beam_tex is not None:
-            gpu.state.depth_test_set("GREATER_EQUAL" if depth_cull else "NONE")
+            gpu.state.depth_test_set("GREATER_EQUAL")
             gpu.state.blend_set("ADDITIVE_PREMULT")  # ONE, ONE on all four channels
             gpu.state.face_culling_set("FRONT")  # back faces only: one fragment per beam and pixel
             proxy = resources.beam_proxy_shader()
