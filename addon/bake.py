@@ -20,7 +20,7 @@ from .core.beams import build_beams
 from .core.cpu_irradiance import MODES, irradiance_at_points
 from .core.errors import CausticInputError
 from .core.image_io import write_exr, write_png, write_text_atomic
-from .core.uv_raster import rasterize_uv
+from .core.uv_raster import average_subsamples, rasterize_uv
 from .gpu_backend import gpu_status
 from .gpu_backend.gather import irradiance_at_points_gpu
 from .gpu_backend.uv_gbuffer import texel_samples_gpu
@@ -44,6 +44,7 @@ class BakeSettings:
     mode: str = "vector"
     ior: float = None
     previews: bool = True
+    samples: int = 1  # N: each texel is the mean of N×N sample points (1: its centre)
 
 
 @dataclass
@@ -71,6 +72,9 @@ def check_settings(settings):
         raise CausticInputError(f"frames {first}-{last} are out of Blender's range ±{FRAME_LIMIT}")
     if not 1 <= settings.resolution <= 16384:
         raise CausticInputError(f"resolution must be 1–16384 pixels, got {settings.resolution}")
+    if not 1 <= settings.samples <= 16 or settings.resolution * settings.samples > 16384:
+        raise CausticInputError(f"samples must be 1–16 per side with resolution × samples ≤ 16384, "
+                                f"got {settings.samples} at {settings.resolution}")
     if settings.mode not in MODES:
         raise CausticInputError(f"mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
     if settings.backend not in BACKENDS:
@@ -164,18 +168,17 @@ def bake_frame(data, frame, settings, backend="cpu"):
     beams = build_beams(water.vertices, water.triangles, water.normals, data.light, data.ior)
     reference = flat_reference_irradiance(beams)
     lap("beams")
-    size = settings.resolution
+    size, sub = settings.resolution, settings.samples
     outputs = {}
     for receiver in data.receivers:
         if backend == "gpu":
-            samples = texel_samples_gpu(receiver, size, size)
+            samples = texel_samples_gpu(receiver, size * sub, size * sub)
         else:
-            samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, size, size)
+            samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, size * sub, size * sub)
         lap("raster")
         evaluate = irradiance_at_points_gpu if backend == "gpu" else irradiance_at_points
         irradiance = evaluate(beams, samples.positions, samples.normals, settings.mode)
-        image = np.zeros((size * size, 3), dtype=np.float64)
-        image[samples.texel] = irradiance
+        image = average_subsamples(samples.texel, irradiance, size, sub)
         if not np.all(np.isfinite(image)):  # a bug, never bad input: refuse to write it
             raise FloatingPointError(f"{receiver.name}: non-finite irradiance at frame {frame}")
         image = image.reshape(size, size, 3)
@@ -187,7 +190,7 @@ def bake_frame(data, frame, settings, backend="cpu"):
         if settings.previews:
             write_png(os.path.join(folder, f"{frame:04d}.png"), preview_rgb8(image, reference))
         lap("write")
-        outputs[receiver.name] = {"exr": path, "texels": int(len(samples.texel)),
+        outputs[receiver.name] = {"exr": path, "samples": int(len(samples.texel)),
                                   "max_irradiance": float(image.max(initial=0.0))}
     return {"frame": frame, "beams": len(beams), "flux_w": float(beams.total_flux.max(initial=0.0)),
             "receivers": outputs, "timing": {k: round(v, 4) for k, v in timing.items()}}

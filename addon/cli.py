@@ -42,6 +42,8 @@ def build_parser():
                       help="gpu (default) where Blender's gpu module can draw, else cpu with a warning")
     bake.add_argument("--mode", choices=("vector", "intensity"), default="vector")
     bake.add_argument("--ior", type=float, default=None)
+    bake.add_argument("--samples", type=int, default=1, metavar="N",
+                      help="average N×N sample points per texel (anti-aliasing, steadier foci); default 1")
     bake.add_argument("--no-previews", dest="previews", action="store_false",
                       help="skip the PNG previews beside the EXR files")
     render = commands.add_parser("render", help="render the caustics seen from a camera (GPU)")
@@ -100,7 +102,8 @@ def _bake(args):
     _open_blend(args.scene)
     settings = BakeSettings(frames=args.frames, out_dir=os.path.abspath(args.out), water=args.water,
                             receivers=args.receivers, light=args.light, resolution=args.resolution,
-                            backend=args.backend, mode=args.mode, ior=args.ior, previews=args.previews)
+                            backend=args.backend, mode=args.mode, ior=args.ior, previews=args.previews,
+                            samples=args.samples)
     report = bake(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
     seconds = [f["seconds"] for f in report.frames]
     print(f"caustic_volumes: baked on the {report.backend.upper()}{f' ({report.gpu})' if report.gpu else ''}: "

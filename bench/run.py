@@ -60,7 +60,7 @@ def bench_bake(frames, resolution, grids=(120, 160, 200)):
             record = bake_frame(data, frame, settings)
             parts += [read, *record["timing"].values()]
         parts /= frames
-        texels = sum(r["texels"] for r in record["receivers"].values())
+        texels = sum(r["samples"] for r in record["receivers"].values())
         print(f"{grid:>6}² {record['beams']:>7} {texels:>8} " + " ".join(f"{p:>7.3f}" for p in parts)
               + f" {parts.sum():>7.3f}")
 

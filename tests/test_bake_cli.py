@@ -74,6 +74,16 @@ def test_flat_water_wall_is_analytic(flat_bake):
     assert np.allclose(wall, h * math.tan(theta_t) * SUN_COLOUR, rtol=5e-3)
 
 
+def test_supersampled_texels_stay_analytic(scenes, tmp_path):
+    """--samples 3: every texel is the mean of 3×3 points, still S·cos θᵢ·T under flat water
+    (texels on the floor's edge average only the points on the floor, so are not darkened)."""
+    result = bake(scenes / "flat.blend", tmp_path, "--samples", "3")
+    assert result.returncode == 0, result.stderr
+    t, _ = fresnel_angles(SUN_TILT, IOR)
+    floor = read_exr(tmp_path / "Floor" / "0001.exr")
+    assert np.allclose(floor, SUN_STRENGTH * math.cos(SUN_TILT) * t * SUN_COLOUR, rtol=5e-3)
+
+
 def test_outputs_and_report(flat_bake):
     """Each frame writes <receiver>/<frame>.exr and .png; bake.json lists frames, beams, seconds."""
     out, result = flat_bake
@@ -106,6 +116,7 @@ ERRORS = [
     ("nan_water", (), "Water: NaN or infinite values in the water's vertex coordinates"),
     ("flat", ("--frames", "5-3"), "frame range 5-3 is empty"),
     ("flat", ("--frames", "1-2000000"), "frames 1-2000000 are out of Blender's range"),
+    ("flat", ("--samples", "0"), "samples must be 1–16 per side"),
 ]
 
 

@@ -40,3 +40,13 @@ def test_zero_area_uv_triangles_are_skipped():
     pos = np.zeros((1, 3, 3))
     s = rasterize_uv(uv, pos, np.tile([0, 0, 1.0], (1, 3, 1)), 8, 8)
     assert len(s.texel) == 0
+
+
+def test_subsample_average_ignores_samples_off_the_surface():
+    """2×2 texels of a 4×4 sample grid: a texel averages only its covered samples."""
+    from addon.core.uv_raster import average_subsamples
+
+    texel = np.array([0, 1, 4, 5, 2, 15])  # texel (0,0): 4 samples; (1,0): one; (1,1): one
+    values = np.array([[1.0], [2.0], [3.0], [6.0], [7.0], [9.0]])
+    image = average_subsamples(texel, values, 2, 2)
+    assert np.allclose(image[:, 0], [3.0, 7.0, 0.0, 9.0])

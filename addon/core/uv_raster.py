@@ -64,3 +64,18 @@ def rasterize_uv(uv, positions, normals, width, height, budget=4_000_000):
     texel = np.concatenate(texels)
     texel, first = np.unique(texel, return_index=True)
     return TexelSamples(texel, np.concatenate(pos_out)[first], np.concatenate(nrm_out)[first])
+
+
+def average_subsamples(texel, values, size, sub):
+    """Texel means (size², C) of values (K, C) sampled at ``texel`` of a (size·sub)² grid.
+
+    Each texel averages its sub × sub samples that lie on the surface (so texels on a UV
+    island's edge are not darkened); texels with none stay 0.
+    """
+    fine = size * sub
+    row, col = np.divmod(np.asarray(texel, dtype=np.int64), fine)
+    coarse = (row // sub) * size + col // sub
+    counts = np.bincount(coarse, minlength=size * size).astype(np.float64)
+    sums = np.stack([np.bincount(coarse, weights=values[:, c], minlength=size * size)
+                     for c in range(values.shape[1])], axis=1)
+    return np.divide(sums, counts[:, None], out=np.zeros_like(sums), where=counts[:, None] > 0)
