@@ -19,6 +19,8 @@ class CAUSTICS_PG_scene(bpy.types.PropertyGroup):
     ior: bpy.props.FloatProperty(name="Water IOR", default=1.333, min=1.0, max=3.0, precision=4)
     resolution: bpy.props.IntProperty(name="Resolution", default=512, min=8, max=16384,
                                       description="Baked texture size in pixels (square)")
+    samples: bpy.props.IntProperty(name="Samples", default=1, min=1, max=16,
+                                   description="Average N×N points per texel (anti-aliasing, steadier foci)")
     light: bpy.props.PointerProperty(
         name="Light", type=bpy.types.Object,
         poll=lambda self, obj: obj.type == "LIGHT",

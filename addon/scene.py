@@ -117,7 +117,7 @@ def _pick_light(scene, objects, name):
             if others:
                 raise CausticInputError("area lights are not supported; add a sun, point or spot light",
                                         ", ".join(others))
-            raise CausticInputError("no light: add a sun, point or spot light, or pass --light")
+            raise CausticInputError("no light: add a sun, point or spot light, or pick one with --light or the Caustics panel")
         if len(lights) > 1:
             names = ", ".join(sorted(o.name for o in lights))
             raise CausticInputError(f"two or more lights ({names}): pick one with --light")

@@ -17,6 +17,7 @@ class CAUSTICS_PT_main(bpy.types.Panel):
         layout.prop(props, "light")
         layout.prop(props, "ior")
         layout.prop(props, "resolution")
+        layout.prop(props, "samples")
         layout.prop(props, "output_dir")
         obj = context.object
         if obj is not None:

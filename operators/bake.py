@@ -30,7 +30,7 @@ class CAUSTICS_OT_bake(bpy.types.Operator):
                   else (scene.frame_start, scene.frame_end))
         settings = BakeSettings(frames=frames, out_dir=bpy.path.abspath(props.output_dir),
                                 light=props.light.name if props.light else None,
-                                resolution=props.resolution, ior=props.ior)
+                                resolution=props.resolution, ior=props.ior, samples=props.samples)
         window_manager = context.window_manager
         window_manager.progress_begin(0, frames[1] - frames[0] + 1)
         done = []
