@@ -164,3 +164,19 @@ def test_uv_gbuffer_matches_the_cpu_rasteriser(gpu_backend):
     assert len(common) >= 0.97 * max(len(gpu_samples.texel), len(cpu_samples.texel))
     assert np.allclose(gpu_samples.positions[gi], cpu_samples.positions[ci], atol=1e-5)
     assert np.allclose(gpu_samples.normals[gi], cpu_samples.normals[ci], atol=1e-4)
+
+
+def test_gather_in_chunks_equals_one_dispatch(gpu_backend, monkeypatch):
+    """Splitting points, beams and candidate lists into several dispatches (as for meshes of
+    millions of beams) gives the same sums as one dispatch (float32 rounding only)."""
+    gather, _ = gpu_backend
+    beams = field_beams(FIELD, EXTENT, 40, sun(TO_LIGHT))
+    rng = np.random.default_rng(3)
+    points = np.c_[rng.uniform(-0.8, 0.8, (5000, 2)), rng.uniform(-1.2, -0.3, 5000)]
+    whole_v, whole_h = gather.light_sums_gpu(beams, points)
+    monkeypatch.setattr(gather, "MAX_POINTS", 1500)
+    monkeypatch.setattr(gather, "MAX_BEAMS", 1000)
+    monkeypatch.setattr(gather, "MAX_LIST", 2000)
+    parts_v, parts_h = gather.light_sums_gpu(beams, points)
+    assert whole_h.sum() > 0
+    assert np.allclose(parts_v, whole_v, rtol=1e-5, atol=1e-6) and np.allclose(parts_h, whole_h, rtol=1e-5, atol=1e-6)
