@@ -180,3 +180,15 @@ def test_gather_in_chunks_equals_one_dispatch(gpu_backend, monkeypatch):
     parts_v, parts_h = gather.light_sums_gpu(beams, points)
     assert whole_h.sum() > 0
     assert np.allclose(parts_v, whole_v, rtol=1e-5, atol=1e-6) and np.allclose(parts_h, whole_h, rtol=1e-5, atol=1e-6)
+
+
+def test_screen_pass_in_several_draw_calls_equals_one(gpu_backend, monkeypatch):
+    """Beam sets too big for one beam texture are drawn in chunks: same image as one call."""
+    _, screen = gpu_backend
+    beams = field_beams(FIELD, EXTENT, 40, sun(TO_LIGHT))
+    eye, width, height = np.array([0.3, -2.5, 1.2]), 96, 72
+    vp = look_at(eye, np.array([0, 0, -1.0]), width, height)
+    whole = screen.render_view(beams, POOL, vp, eye, width, height).image
+    monkeypatch.setattr(screen, "MAX_BEAMS", 700)
+    parts = screen.render_view(beams, POOL, vp, eye, width, height).image
+    assert whole.sum() > 0 and rel_l1(parts, whole) <= 1e-6

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..core.hierarchy import BeamHierarchy, frustum_planes
 from . import resources
+from .gather import MAX_BEAMS
 from .packing import pack_beams
 
 CULLING = ("hierarchical", "flat", "none")
@@ -129,7 +130,9 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
     beams, z_top, z_bot, stats, _ = cull_beams(beams, receivers, view_proj, culling, hierarchy)
     timing["cull+clamp"] = time.perf_counter() - started
     clock[0] = time.perf_counter()
-    beam_tex = resources.texture(pack_beams(beams, z_top, z_bot)) if len(beams) else None
+    chunks = [slice(a, min(a + MAX_BEAMS, len(beams))) for a in range(0, len(beams), MAX_BEAMS)]
+    beam_texs = [resources.texture(pack_beams(beams.subset(c), None if z_top is None else z_top[c], z_bot[c]))
+                 for c in chunks]
     lap("beam upload")
 
     gbuffer = resources.gbuffer_shader(False)
@@ -148,7 +151,7 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
 
     with targets.beams.bind():
         targets.beams.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-        if beam_tex is not None:
+        if beam_texs:
             prepass = resources.depth_prepass_shader()
             gpu.state.color_mask_set(False, False, False, False)
             gpu.state.depth_test_set("ALWAYS")
@@ -169,9 +172,10 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
             proxy.uniform_float("VP", vp)
             proxy.uniform_int("beam_offset", 0)
             proxy.uniform_float("pad", 1e-4)
-            proxy.uniform_sampler("beams", beam_tex)
             proxy.uniform_sampler("gbuf_pos", targets.pos)
-            resources.box_batch().draw_instanced(proxy, instance_count=len(beams))
+            for chunk, beam_tex in zip(chunks, beam_texs):  # one draw call per 8 M beams
+                proxy.uniform_sampler("beams", beam_tex)
+                resources.box_batch().draw_instanced(proxy, instance_count=chunk.stop - chunk.start)
             gpu.state.face_culling_set("NONE")
             gpu.state.blend_set("NONE")
             gpu.state.depth_test_set("NONE")
