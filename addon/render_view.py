@@ -37,7 +37,7 @@ class RenderSettings:
     culling: str = "hierarchical"  # or "flat" (--no-hierarchy), "none"
 
 
-def view_matrices(camera, depsgraph, frame, width, height):
+def view_matrices(camera, depsgraph, width, height):
     """(world → clip 4×4, camera position (3,)) in float64 for ``camera`` at that size."""
     projection = np.array(camera.calc_matrix_camera(depsgraph, x=width, y=height), dtype=np.float64)
     world = np.array(camera.matrix_world, dtype=np.float64)
@@ -73,13 +73,17 @@ def render(context, settings, log=print):
     if not (1 <= width <= 16384 and 1 <= height <= 16384):
         raise CausticInputError(f"image size must be 1–16384 pixels a side, got {width}×{height}")
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light)
-    scene.frame_set(settings.frame)
-    depsgraph = context.evaluated_depsgraph_get()
-    data = read_scene(depsgraph, roles, settings.ior if settings.ior is not None else scene_ior(scene))
+    original_frame = scene.frame_current
+    try:
+        scene.frame_set(settings.frame)
+        depsgraph = context.evaluated_depsgraph_get()
+        data = read_scene(depsgraph, roles, settings.ior if settings.ior is not None else scene_ior(scene))
+        view_proj, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, width, height)
+    finally:
+        scene.frame_set(original_frame)
     for warning in data.warnings:
         log(f"warning: {warning}")
     beams = build_beams(data.water.vertices, data.water.triangles, data.water.normals, data.light, data.ior)
-    view_proj, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, settings.frame, width, height)
     view_proj, eye = local_view(data.frame, view_proj, eye)
     result = render_view(beams, data.receivers, view_proj, eye, width, height, settings.mode,
                          settings.render_pass == "shaded", settings.ambient, timed=True, culling=settings.culling)

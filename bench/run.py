@@ -96,7 +96,7 @@ def bench_gpu(frames, grids=(120, 160, 200), width=1024, height=768):
             depsgraph = bpy.context.evaluated_depsgraph_get()
             data = read_scene(depsgraph, roles, 1.333)
             beams = build_beams(data.water.vertices, data.water.triangles, data.water.normals, data.light, data.ior)
-            vp, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, frame, width, height)
+            vp, eye = view_matrices(camera.evaluated_get(depsgraph), depsgraph, width, height)
             vp, eye = local_view(data.frame, vp, eye)
             result = render_view(beams, data.receivers, vp, eye, width, height, keep_gbuffer=True, timed=True)
             for stage, seconds in result.timing.items():
