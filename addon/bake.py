@@ -24,7 +24,7 @@ from .core.uv_raster import average_subsamples, rasterize_uv
 from .gpu_backend import gpu_status
 from .gpu_backend.gather import irradiance_at_points_gpu
 from .gpu_backend.uv_gbuffer import texel_samples_gpu
-from .scene import read_scene, resolve_roles
+from .scene import blend_filepath, read_scene, resolve_roles, scene_ior
 
 FRAME_LIMIT = 1_048_574  # Blender's MAXFRAME
 BACKENDS = ("cpu", "gpu")
@@ -63,13 +63,24 @@ class BakeReport:
     gpu: str = ""
 
 
-def check_settings(settings):
-    """Raise ``CausticInputError`` for settings that cannot work, before any frame runs."""
-    first, last = settings.frames
+def check_frames(first, last):
+    """Raise ``CausticInputError`` unless first ≤ last, both within Blender's frame range."""
     if first > last:
         raise CausticInputError(f"frame range {first}-{last} is empty: the first frame is after the last")
     if min(first, last) < -FRAME_LIMIT or max(first, last) > FRAME_LIMIT:
         raise CausticInputError(f"frames {first}-{last} are out of Blender's range ±{FRAME_LIMIT}")
+
+
+def check_ior(ior):
+    """Raise ``CausticInputError`` unless ``ior`` (``None``: the scene's) is a finite number ≥ 1."""
+    if ior is not None and not (np.isfinite(ior) and ior >= 1.0):
+        raise CausticInputError(f"water IOR must be a finite number ≥ 1, got {ior}")
+
+
+def check_settings(settings):
+    """Raise ``CausticInputError`` for settings that cannot work, before any frame runs."""
+    check_frames(*settings.frames)
+    check_ior(settings.ior)
     if not 1 <= settings.resolution <= 16384:
         raise CausticInputError(f"resolution must be 1–16384 pixels, got {settings.resolution}")
     if not 1 <= settings.samples <= 16 or settings.resolution * settings.samples > 16384:
@@ -102,9 +113,14 @@ def bake(context, settings, log=print):
     check_settings(settings)
     scene = context.scene
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light)
+    folders = {}
+    for obj in roles.receivers:
+        other = folders.setdefault(_safe_name(obj.name).lower(), obj.name)
+        if other != obj.name:
+            raise CausticInputError(f"its output folder would be the same as {other}'s; rename one", obj.name)
     ior = settings.ior if settings.ior is not None else scene_ior(scene)
     backend = settings.backend
-    report = BakeReport(scene=bpy_filepath(), settings=asdict(settings), backend=backend,
+    report = BakeReport(scene=blend_filepath(), settings=asdict(settings), backend=backend,
                         water=roles.water.name, light=roles.light.name,
                         receivers=[o.name for o in roles.receivers], warnings=list(roles.warnings))
     if backend == "gpu":
@@ -126,11 +142,13 @@ def bake(context, settings, log=print):
             try:
                 data = read_scene(context.evaluated_depsgraph_get(), roles, ior)
                 record = bake_frame(data, frame, settings, report.backend)
-            except CausticInputError as error:
+            except (CausticInputError, OSError, FloatingPointError, RuntimeError) as error:
                 report.failed = {"frame": frame, "error": str(error)}
                 if report.frames:  # keep the record beside the frames already written
                     _write_report(settings, report)
-                raise CausticInputError(f"frame {frame}: {error}") from None
+                if isinstance(error, CausticInputError):
+                    raise CausticInputError(f"frame {frame}: {error}") from None
+                raise
             record["seconds"] = round(time.perf_counter() - started, 4)
             for warning in data.warnings[len(roles.warnings):]:
                 log(f"warning: frame {frame}: {warning}")
@@ -192,15 +210,16 @@ def bake_frame(data, frame, settings, backend="cpu"):
         lap("write")
         outputs[receiver.name] = {"exr": path, "samples": int(len(samples.texel)),
                                   "max_irradiance": float(image.max(initial=0.0))}
-    return {"frame": frame, "beams": len(beams), "flux_w": float(beams.total_flux.max(initial=0.0)),
+    return {"frame": frame, "beams": len(beams), "flux_w_rgb": [float(f) for f in beams.total_flux],
             "receivers": outputs, "timing": {k: round(v, 4) for k, v in timing.items()}}
 
 
 def flat_reference_irradiance(beams):
-    """Mean horizontal flux density entering the water, W/m² (flat water's floor value)."""
+    """Mean horizontal flux density entering the water in the light's brightest channel,
+    W/m² (flat water's floor value)."""
     if not len(beams):
         return 0.0
-    return float(beams.power.sum() / max(beams.surface_area().sum(), 1e-30))
+    return float(beams.power.sum() * np.max(beams.colour) / max(beams.surface_area().sum(), 1e-30))
 
 
 def preview_rgb8(image, reference):
@@ -209,17 +228,6 @@ def preview_rgb8(image, reference):
     linear = x / (1.0 + x)
     srgb = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
     return np.clip(np.round(srgb * 255.0), 0, 255).astype(np.uint8)
-
-
-def scene_ior(scene):
-    settings = getattr(scene, "caustic_volumes", None)
-    return float(settings.ior) if settings is not None else 1.333
-
-
-def bpy_filepath():
-    import bpy
-
-    return bpy.data.filepath
 
 
 def _safe_name(name):

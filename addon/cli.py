@@ -10,6 +10,7 @@ import re
 import sys
 
 import bpy
+import numpy as np
 
 from .core.errors import CausticInputError
 
@@ -92,6 +93,9 @@ def main(argv):
         return 1
     except OSError as error:
         print(f"caustic_volumes: error: could not write the output: {error}", file=sys.stderr)
+        return 1
+    except (FloatingPointError, RuntimeError, np.linalg.LinAlgError) as error:  # a bug or a GPU failure
+        print(f"caustic_volumes: internal error: {error}", file=sys.stderr)
         return 1
     return 2
 

@@ -6,7 +6,7 @@ ROLE_ITEMS = (
     ("AUTO", "Auto", "Let auto-detection decide (see the README)"),
     ("WATER", "Water", "The refracting water surface"),
     ("RECEIVER", "Receiver", "An underwater surface that receives caustics"),
-    ("OCCLUDER", "Occluder", "An object above the water that casts shadows"),
+    ("OCCLUDER", "Occluder", "An object above the water (its shadows are not computed yet)"),
     ("IGNORE", "Ignore", "Never used by Caustic Volumes"),
 )
 

@@ -1,6 +1,6 @@
 """The ``render`` command: caustics seen from a camera, through the GPU screen passes.
 
-The viewport preview draws with the same ``gpu_backend.screen.render_view``, so the
+A viewport preview is to draw with the same ``gpu_backend.screen.render_view``, so the
 two cannot drift apart.
 """
 
@@ -54,10 +54,16 @@ def local_view(frame, view_proj, eye):
 
 def render(context, settings, log=print):
     """Render one frame; returns the ``ViewResult`` and writes ``settings.out`` (EXR)."""
-    from .bake import scene_ior
+    from .scene import scene_ior
+
+    from .bake import check_frames, check_ior
 
     if settings.render_pass not in PASSES:
         raise CausticInputError(f"pass must be one of {', '.join(PASSES)}, got {settings.render_pass!r}")
+    if not (np.isfinite(settings.ambient) and settings.ambient >= 0.0):
+        raise CausticInputError(f"ambient irradiance K_a must be a finite number ≥ 0 W/m², got {settings.ambient}")
+    check_frames(settings.frame, settings.frame)
+    check_ior(settings.ior)
     try:
         renderer = require_gpu()
     except GPUUnavailable as error:
@@ -68,8 +74,9 @@ def render(context, settings, log=print):
         raise CausticInputError("no camera of that name in the scene", settings.camera)
     if camera.type != "CAMERA":
         raise CausticInputError(f"not a camera but a {camera.type.lower()}", settings.camera)
-    width = settings.width or int(scene.render.resolution_x * scene.render.resolution_percentage / 100)
-    height = settings.height or int(scene.render.resolution_y * scene.render.resolution_percentage / 100)
+    percent = scene.render.resolution_percentage / 100
+    width = int(scene.render.resolution_x * percent) if settings.width is None else settings.width
+    height = int(scene.render.resolution_y * percent) if settings.height is None else settings.height
     if not (1 <= width <= 16384 and 1 <= height <= 16384):
         raise CausticInputError(f"image size must be 1–16384 pixels a side, got {width}×{height}")
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light)

@@ -47,7 +47,6 @@ class SceneData:
     water: WaterMesh
     receivers: list
     light: Light
-    light_name: str
     ior: float
     warnings: list = field(default_factory=list)
 
@@ -160,6 +159,19 @@ def _pick_receivers(scene, objects, water_obj, names):
     return chosen, warnings
 
 
+def scene_ior(scene):
+    """The scene's water IOR setting (1.333 without the extension's properties)."""
+    settings = getattr(scene, "caustic_volumes", None)
+    return float(settings.ior) if settings is not None else 1.333
+
+
+def blend_filepath():
+    """The open .blend file's path ('' when unsaved)."""
+    import bpy
+
+    return bpy.data.filepath
+
+
 def _vec(corner):
     from mathutils import Vector
 
@@ -176,7 +188,7 @@ def read_scene(depsgraph, roles, ior):
                       _unit(frame.vectors_to_local(water_normals_world)))
     receivers = [_read_receiver(depsgraph, obj, frame) for obj in roles.receivers]
     light = _read_light(roles.light).to_frame(frame)
-    data = SceneData(frame, water, receivers, light, roles.light.name, float(ior), list(roles.warnings))
+    data = SceneData(frame, water, receivers, light, float(ior), list(roles.warnings))
     if light.kind == "SUN" and light.direction[2] >= 0.0:
         data.warnings.append(f"{roles.light.name}: the sun is at or below the water's horizon, so no light enters the water")
     return data
@@ -210,12 +222,24 @@ def _read_water(depsgraph, obj):
     finally:
         evaluated.to_mesh_clear()
     require_finite(obj.name, "the water's vertex coordinates", local)
-    world = local @ matrix[:3, :3].T + matrix[:3, 3]
-    require_finite(obj.name, "the water's world coordinates", world)
-    normals_world = normals @ np.linalg.inv(matrix[:3, :3])
+    world, normals_world = _to_world(obj, "water", matrix, local, normals)
     used = np.unique(tris)  # loose vertices play no part
     tris = np.searchsorted(used, tris.reshape(-1, 3)).astype(np.int64)
     return world[used], tris, _unit(normals_world[used])
+
+
+def _to_world(obj, role, matrix, points, normals):
+    """Points (N, 3) and normals (K, 3) from object to world space.
+
+    Normals go through the cofactor matrix (the inverse transpose up to a positive scale),
+    which exists even for a scale of zero on one axis, e.g. a receiver flattened to a plane.
+    """
+    world = points @ matrix[:3, :3].T + matrix[:3, 3]
+    require_finite(obj.name, f"the {role}'s world coordinates", world)
+    a, b, c = matrix[:3, 0], matrix[:3, 1], matrix[:3, 2]
+    cofactor = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)
+    sign = -1.0 if np.linalg.det(matrix[:3, :3]) < 0.0 else 1.0
+    return world, normals @ cofactor.T * sign
 
 
 def _read_receiver(depsgraph, obj, frame):
@@ -237,9 +261,7 @@ def _read_receiver(depsgraph, obj, frame):
         evaluated.to_mesh_clear()
     require_finite(obj.name, "the receiver's vertex coordinates", local)
     require_finite(obj.name, "the receiver's UV coordinates", uv)
-    world = local @ matrix[:3, :3].T + matrix[:3, 3]
-    require_finite(obj.name, "the receiver's world coordinates", world)
-    normals_world = corner_normals @ np.linalg.inv(matrix[:3, :3])
+    world, normals_world = _to_world(obj, "receiver", matrix, local, corner_normals)
     positions = frame.points_to_local(world[verts]).reshape(count, 3, 3)
     normals = _unit(frame.vectors_to_local(normals_world[loops])).reshape(count, 3, 3)
     return ReceiverMesh(obj.name, uv[loops].reshape(count, 3, 2), positions, normals, _albedo(obj))
@@ -265,6 +287,7 @@ def _read_light(obj):
     colour = np.array(data.color, dtype=np.float64)
     if getattr(data, "use_temperature", False):
         colour = colour * np.array(data.temperature_color, dtype=np.float64)
+    require_finite(obj.name, "the light's colour", colour)
     strength = float(data.energy) * 2.0 ** float(getattr(data, "exposure", 0.0))
     if not np.isfinite(strength) or strength < 0.0:
         raise CausticInputError(f"the light's strength must be a finite number ≥ 0, got {strength}", obj.name)

@@ -1,4 +1,4 @@
-"""The Caustics tab in the 3D viewport's sidebar and the role field in Object properties."""
+"""The Caustics tab in the 3D viewport's sidebar: scene settings, the active object's role, Bake."""
 
 import bpy
 

@@ -1,4 +1,4 @@
-"""Benchmarks: ``./dev bench [bake|accuracy|all] [--frames N] [--resolution PX]``.
+"""Benchmarks: ``./dev bench [bake|gpu|culling|frames|accuracy|all] [--frames N] [--resolution PX] [--sizes …]``.
 
 culling   culling+clamping time, flat against hierarchical, at 120² … 1000² for the paper's
           four views, and the hierarchy's update cost (bench/hierarchy.py, no Blender needed)

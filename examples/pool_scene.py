@@ -4,7 +4,7 @@
 
 A 4 m × 4 m pool, 1.5 m deep: floor and four walls (UV-mapped receivers), a
 sphere and a box under the water, an animated wavy water surface (an Ocean
-modifier whose time is keyed, so the waves change every frame), a sun 30° from vertical, and a
+modifier whose time is driven by the frame, so the waves change every frame), a sun 30° from vertical, and a
 diving board above the water that will cast shadows.
 """
 
@@ -79,13 +79,8 @@ def build(grid=120):
     ocean.wave_scale = WAVE_SCALE
     ocean.choppiness = 0.0
     ocean.random_seed = 7
-    ocean.time = 0.0
-    ocean.keyframe_insert("time", frame=1)
-    ocean.time = 10.0
-    ocean.keyframe_insert("time", frame=241)  # seconds of wave motion at 24 fps
-    for curve in water.animation_data.action.fcurves if hasattr(water.animation_data.action, "fcurves") else ():
-        for key in curve.keyframe_points:
-            key.interpolation = "LINEAR"
+    # Seconds of wave motion at 24 fps, by a driver (a simple expression: no Python needed).
+    ocean.driver_add("time").driver.expression = "(frame - 1) / 24"
 
     add_primitive(bpy.ops.mesh.primitive_plane_add, "PoolFloor", "RECEIVER",
                   size=2 * POOL_HALF, location=(0, 0, -POOL_DEPTH))

@@ -3,7 +3,7 @@
  * z_bot and z_top. q_i(z) is linear in z, so the beam lies inside it (conservative). */
 void main()
 {
-  int b = gl_InstanceID + beam_offset;   /* gl_InstanceID does not include instance_start */
+  int b = gl_InstanceID;   /* one draw call per beam texture, starting at instance 0 */
   vec4 t0, t1, t2, t3, t4;
   fetch_beam(b, t0, t1, t2, t3, t4);
   float z = (corner.z > 0.5) ? t4.z : t4.w;

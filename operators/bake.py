@@ -28,9 +28,11 @@ class CAUSTICS_OT_bake(bpy.types.Operator):
         props = scene.caustic_volumes
         frames = ((scene.frame_current,) * 2 if self.current_frame_only
                   else (scene.frame_start, scene.frame_end))
+        if props.output_dir.startswith("//") and not bpy.data.filepath:
+            self.report({"ERROR"}, "Save the .blend file first, or choose an absolute output folder")
+            return {"CANCELLED"}
         settings = BakeSettings(frames=frames, out_dir=bpy.path.abspath(props.output_dir),
-                                light=props.light.name if props.light else None,
-                                resolution=props.resolution, ior=props.ior, samples=props.samples)
+                                resolution=props.resolution, samples=props.samples)
         window_manager = context.window_manager
         window_manager.progress_begin(0, frames[1] - frames[0] + 1)
         done = []
@@ -48,6 +50,9 @@ class CAUSTICS_OT_bake(bpy.types.Operator):
             return {"CANCELLED"}
         except OSError as error:
             self.report({"ERROR"}, f"Could not write the bake: {error}")
+            return {"CANCELLED"}
+        except (FloatingPointError, RuntimeError) as error:  # a bug or a GPU failure
+            self.report({"ERROR"}, f"Caustic Volumes internal error: {error}")
             return {"CANCELLED"}
         finally:
             window_manager.progress_end()

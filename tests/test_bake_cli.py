@@ -74,6 +74,31 @@ def test_flat_water_wall_is_analytic(flat_bake):
     assert np.allclose(wall, h * math.tan(theta_t) * SUN_COLOUR, rtol=5e-3)
 
 
+def test_zero_scale_receiver_is_baked(scenes, tmp_path):
+    """A floor scaled to zero thickness (a singular transform) still has its normal: analytic."""
+    result = bake(scenes / "zero_scale_floor.blend", tmp_path)
+    assert result.returncode == 0, result.stderr
+    t, _ = fresnel_angles(SUN_TILT, IOR)
+    floor = read_exr(tmp_path / "Floor" / "0001.exr")
+    assert np.allclose(floor, SUN_STRENGTH * math.cos(SUN_TILT) * t * SUN_COLOUR, rtol=5e-3)
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("extra, message", [
+    (("--ambient", "nan"), "ambient irradiance K_a must be a finite number"),
+    (("--ambient", "-1"), "ambient irradiance K_a must be a finite number"),
+    (("--frame", "2000000"), "out of Blender's range"),
+    (("--ior", "0.9"), "water IOR must be a finite number"),
+])
+def test_render_bad_input(scenes, tmp_path, extra, message):
+    """``render`` checks its settings like ``bake``: exit 1, a message, no traceback, no file."""
+    args = ["--command", "caustic_volumes", "render", scenes / "flat.blend", "--camera", "Cam", "--frame", "1",
+            "--out", tmp_path / "x.exr", *extra]
+    result = run_blender(*args)
+    assert result.returncode == 1 and message in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "x.exr").exists()
+
+
 def test_supersampled_texels_stay_analytic(scenes, tmp_path):
     """--samples 3: every texel is the mean of 3×3 points, still S·cos θᵢ·T under flat water
     (texels on the floor's edge average only the points on the floor, so are not darkened)."""
@@ -117,6 +142,7 @@ ERRORS = [
     ("flat", ("--frames", "5-3"), "frame range 5-3 is empty"),
     ("flat", ("--frames", "1-2000000"), "frames 1-2000000 are out of Blender's range"),
     ("flat", ("--samples", "0"), "samples must be 1–16 per side"),
+    ("folder_clash", (), "Tile_A: its output folder would be the same as Tile/A's"),
 ]
 
 
@@ -169,9 +195,11 @@ def test_gpu_and_cpu_bakes_agree_on_the_demo_pool(tmp_path):
     built = run_blender("-b", "--python", REPO_ROOT / "examples/pool_scene.py", "--", "--out", scene, "--grid", "60")
     assert built.returncode == 0, built.stderr
     for backend in ("cpu", "gpu"):
-        result = bake(scene, tmp_path / backend, "--backend", backend, "--no-previews")
+        result = bake(scene, tmp_path / backend, "--backend", backend, "--no-previews", frames="1-2")
         assert result.returncode == 0, result.stderr
         assert f"baked on the {backend.upper()}" in result.stdout
+    floor = [read_exr(tmp_path / "gpu" / "PoolFloor" / f"000{f}.exr") for f in (1, 2)]
+    assert np.abs(floor[1] - floor[0]).sum() > 0.05 * floor[0].sum()  # the waves move every frame
     report = json.loads((tmp_path / "gpu" / "bake.json").read_text())
     assert len(report["receivers"]) == 7
     for receiver in report["receivers"]:

@@ -42,6 +42,6 @@ def test_hierarchical_flat_and_unculled_images_agree(pool, view):
         if culling == "hierarchical":
             drawn = result.drawn
     assert images["none"].sum() > 0
-    assert drawn <= len(beams)
+    assert drawn <= len(beams) if view == 0 else drawn < 0.8 * len(beams)  # partial views cull
     assert rel_l1(images["hierarchical"], images["flat"]) <= 1e-4
     assert rel_l1(images["hierarchical"], images["none"]) <= 1e-4

@@ -123,7 +123,7 @@ def _beams_reaching(beams, positions):
     z_top = np.minimum(beams.top[:, :, 2].max(axis=1), hi[2])
     reach = z_top >= lo[2]
     corners = np.concatenate([beams.cross_section(lo[2]), beams.cross_section(z_top)], axis=1)
-    pad = FLOAT32_PAD * max(float(np.abs(positions).max()), float(np.abs(beams.top).max()))  # as in _PointGrid
+    pad = FLOAT32_PAD * max(float(np.abs(positions).max()), float(np.abs(beams.top).max()))  # float32 rounding of the GPU test
     reach &= np.all(corners.max(axis=1) >= lo[:2] - pad, axis=1) & np.all(corners.min(axis=1) <= hi[:2] + pad, axis=1)
     return beams if reach.all() else beams.subset(reach)
 

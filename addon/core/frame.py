@@ -17,10 +17,6 @@ class WaterFrame:
     rotation: np.ndarray  # (3, 3) orthonormal; local = rotation @ (world - origin)
 
     @classmethod
-    def identity(cls):
-        return cls(np.zeros(3), np.eye(3))
-
-    @classmethod
     def from_water(cls, world_vertices, world_area_vectors):
         """Frame centred on the water's bounding box, +z along its area-weighted normal.
 
@@ -36,7 +32,8 @@ class WaterFrame:
             up = -up
         if up[2] > 1.0 - 1e-9:
             return cls(origin, np.eye(3))
-        x_axis = np.cross([0.0, 1.0, 0.0], up)
+        side = np.array([0.0, 1.0, 0.0]) if abs(up[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        x_axis = np.cross(side, up)  # never parallel: |up·side| < 0.9
         x_axis /= np.linalg.norm(x_axis)
         y_axis = np.cross(up, x_axis)
         return cls(origin, np.stack([x_axis, y_axis, up]))
@@ -46,9 +43,3 @@ class WaterFrame:
 
     def vectors_to_local(self, vectors):
         return np.asarray(vectors, dtype=np.float64) @ self.rotation.T
-
-    def points_to_world(self, points):
-        return np.asarray(points, dtype=np.float64) @ self.rotation + self.origin
-
-    def vectors_to_world(self, vectors):
-        return np.asarray(vectors, dtype=np.float64) @ self.rotation

@@ -1,6 +1,6 @@
 """Hierarchical light volumes: parent beams over a quadtree of the water's triangles.
 
-Barczak & Olano §3.3. Preprocess (``BeamHierarchy.build``, once per mesh topology): a
+Barczak & Olano §3.3. Preprocess (``BeamHierarchy.build`` or ``for_beams``): a
 regular grid of buckets over the water's xy bounds, each a full quadtree of ``depth``
 levels, so every level is a regular grid of nodes. A triangle belongs to the leaf that
 holds its lowest-numbered vertex (for a row-major grid mesh, its bottom-left vertex, as in

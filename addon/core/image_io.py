@@ -16,6 +16,8 @@ _EXR_MAGIC = 20000630
 _EXR_FLOAT = 2
 _EXR_ZIP = 3  # zlib, 16 scanlines per block
 _ZIP_LINES = 16
+_UMASK = os.umask(0o022)  # read once at import (umask can only be read by setting it)
+os.umask(_UMASK)
 
 
 def write_exr(path, rgb):
@@ -82,18 +84,14 @@ def _write_atomic(path, data):
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())
+            handle.flush()
+            os.fsync(handle.fileno())  # the data is on disk before the name points at it
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-
-
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def write_text_atomic(path, text):

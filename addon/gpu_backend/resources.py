@@ -1,5 +1,6 @@
 """Shaders (from ``gpu_shaders/*.glsl``), textures and batches, created lazily and cached."""
 
+import contextlib
 import functools
 import os
 
@@ -87,7 +88,6 @@ def beam_proxy_shader():
     info.vertex_in(0, "VEC3", "corner")
     info.vertex_out(iface)
     info.push_constant("MAT4", "VP")
-    info.push_constant("INT", "beam_offset")
     info.push_constant("FLOAT", "pad")
     info.sampler(0, "FLOAT_2D", "beams")
     info.sampler(1, "FLOAT_2D", "gbuf_pos")
@@ -135,6 +135,23 @@ def composite_shader(vector, shaded):
     info.vertex_source(glsl("fullscreen_vert"))
     info.fragment_source(glsl("composite_frag"))
     return _create(info, "composite")
+
+
+@contextlib.contextmanager
+def saved_state():
+    """Restore blend, depth test and depth mask (the state Blender can report) on exit, and
+    reset face culling and the colour mask to Blender's defaults, even if a pass fails."""
+    import gpu
+
+    blend, depth_test, depth_mask = gpu.state.blend_get(), gpu.state.depth_test_get(), gpu.state.depth_mask_get()
+    try:
+        yield
+    finally:
+        gpu.state.blend_set(blend)
+        gpu.state.depth_test_set(depth_test)
+        gpu.state.depth_mask_set(depth_mask)
+        gpu.state.face_culling_set("NONE")
+        gpu.state.color_mask_set(True, True, True, True)
 
 
 def texture(data):

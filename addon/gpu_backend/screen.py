@@ -2,7 +2,8 @@
 
 Passes, all in water-local coordinates: (1) receivers' G-buffer (position, shading
 normal, albedo, depth); (2) a depth pre-pass writing each receiver point's depth;
-(3) every beam drawn as a convex proxy volume in one instanced draw call, back faces
+(3) every beam drawn as a convex proxy volume by instanced drawing (one call per 8 M
+beams), back faces
 only with depth test GREATER_EQUAL (a back face in front of the point means the point
 is outside), each covered pixel tested exactly in the fragment shader, with additive
 float blending of (H·(−d)/|d.z|, H); (4) a composite resolving ``vector`` or
@@ -49,8 +50,8 @@ def cull_beams(beams, receivers, view_proj, culling="hierarchical", hierarchy=No
 
     culling: ``hierarchical`` (quadtree of parent beams), ``flat`` (the same tests per
     beam, the paper's reference) or ``none`` (every beam over the full depth).
-    Returns ``(beams, z_top, z_bot, stats, hierarchy)``; pass ``hierarchy`` back in on the
-    next frame of the same water mesh to reuse its preprocess.
+    hierarchy: a ``BeamHierarchy`` already built for this beam set (``for_beams``), else
+    one is built. Returns ``(beams, z_top, z_bot, stats, hierarchy)``.
     """
     if culling not in CULLING:
         raise ValueError(f"culling must be one of {CULLING}, got {culling!r}")
@@ -58,7 +59,7 @@ def cull_beams(beams, receivers, view_proj, culling="hierarchical", hierarchy=No
     z_bottom = float(boxes[:, 0, 2].min()) - 2 * SPAN_PAD
     if culling == "none" or not len(beams):
         return beams, None, np.full(len(beams), z_bottom), {}, hierarchy
-    if hierarchy is None:  # a stale one (another mesh) is only slower, never wrong
+    if hierarchy is None:
         hierarchy = BeamHierarchy.for_beams(beams)
     hierarchy.update(beams, z_bottom)
     rows, z_lo, z_hi, stats = hierarchy.cull_and_clamp(frustum_planes(view_proj), boxes,
@@ -107,8 +108,8 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
 
     view_proj: 4×4 water-local → clip matrix (float64, folded before the cast to float32);
     eye: (3,) the camera position in water-local coordinates (m).
-    culling, hierarchy: see ``cull_beams`` (pass the water mesh's ``BeamHierarchy`` to keep
-    its preprocess out of the frame). Returns a ``ViewResult``; with ``timed`` every stage
+    culling, hierarchy: see ``cull_beams`` (pass the ``BeamHierarchy`` of these beams to keep
+    its preprocess out of the frame's timing). Returns a ``ViewResult``; with ``timed`` every stage
     is synchronised and timed.
     """
     import gpu
@@ -135,64 +136,61 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
                  for c in chunks]
     lap("beam upload")
 
-    gbuffer = resources.gbuffer_shader(False)
-    with targets.gbuffer.bind():
-        targets.gbuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-        gpu.state.depth_test_set("LESS_EQUAL")
-        gpu.state.depth_mask_set(True)
-        gpu.state.face_culling_set("NONE")
-        gpu.state.blend_set("NONE")
-        gbuffer.bind()
-        gbuffer.uniform_float("VP", vp)
-        receiver_batch(receivers).draw(gbuffer)
-        gpu.state.depth_test_set("NONE")
-        gpu.state.depth_mask_set(False)
-    lap("G-buffer")
-
-    with targets.beams.bind():
-        targets.beams.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-        if beam_texs:
-            prepass = resources.depth_prepass_shader()
-            gpu.state.color_mask_set(False, False, False, False)
-            gpu.state.depth_test_set("ALWAYS")
+    # Every shader is built before any state changes, so a failed compile changes nothing.
+    gbuffer, prepass = resources.gbuffer_shader(False), resources.depth_prepass_shader()
+    proxy, composite = resources.beam_proxy_shader(), resources.composite_shader(mode == "vector", shaded)
+    with resources.saved_state():
+        with targets.gbuffer.bind():
+            targets.gbuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            gpu.state.depth_test_set("LESS_EQUAL")
             gpu.state.depth_mask_set(True)
-            prepass.bind()
-            prepass.uniform_float("VP", vp)
-            prepass.uniform_float("eye", tuple(float(v) for v in eye))
-            prepass.uniform_float("bias", 1e-4)
-            prepass.uniform_sampler("gbuf_pos", targets.pos)
-            resources.fullscreen_batch().draw(prepass)
-            gpu.state.color_mask_set(True, True, True, True)
-            gpu.state.depth_mask_set(False)
-            gpu.state.depth_test_set("GREATER_EQUAL")
-            gpu.state.blend_set("ADDITIVE_PREMULT")  # ONE, ONE on all four channels
-            gpu.state.face_culling_set("FRONT")  # back faces only: one fragment per beam and pixel
-            proxy = resources.beam_proxy_shader()
-            proxy.bind()
-            proxy.uniform_float("VP", vp)
-            proxy.uniform_int("beam_offset", 0)
-            proxy.uniform_float("pad", 1e-4)
-            proxy.uniform_sampler("gbuf_pos", targets.pos)
-            for chunk, beam_tex in zip(chunks, beam_texs):  # one draw call per 8 M beams
-                proxy.uniform_sampler("beams", beam_tex)
-                resources.box_batch().draw_instanced(proxy, instance_count=chunk.stop - chunk.start)
             gpu.state.face_culling_set("NONE")
             gpu.state.blend_set("NONE")
-            gpu.state.depth_test_set("NONE")
-    lap("beam accumulation")
+            gbuffer.bind()
+            gbuffer.uniform_float("VP", vp)
+            receiver_batch(receivers).draw(gbuffer)
+        lap("G-buffer")
 
-    composite = resources.composite_shader(mode == "vector", shaded)
-    with targets.composite.bind():
-        targets.composite.clear(color=(0.0, 0.0, 0.0, 0.0))
-        composite.bind()
-        resources.set_uniform(composite, "float", "colour", tuple(float(c) for c in beams.colour))
-        resources.set_uniform(composite, "float", "flat_to_light", tuple(float(c) for c in -beams.flat_direction))
-        resources.set_uniform(composite, "float", "ambient", float(ambient))
-        composite.uniform_sampler("accum", targets.acc)
-        composite.uniform_sampler("gbuf_nrm", targets.nrm)
-        resources.set_uniform(composite, "sampler", "gbuf_albedo", targets.albedo)
-        resources.fullscreen_batch().draw(composite)
-    lap("composite")
+        with targets.beams.bind():
+            targets.beams.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            if beam_texs:
+                gpu.state.color_mask_set(False, False, False, False)
+                gpu.state.depth_test_set("ALWAYS")
+                gpu.state.depth_mask_set(True)
+                prepass.bind()
+                prepass.uniform_float("VP", vp)
+                prepass.uniform_float("eye", tuple(float(v) for v in eye))
+                prepass.uniform_float("bias", 1e-4)
+                prepass.uniform_sampler("gbuf_pos", targets.pos)
+                resources.fullscreen_batch().draw(prepass)
+                gpu.state.color_mask_set(True, True, True, True)
+                gpu.state.depth_mask_set(False)
+                gpu.state.depth_test_set("GREATER_EQUAL")
+                gpu.state.blend_set("ADDITIVE_PREMULT")  # ONE, ONE on all four channels
+                gpu.state.face_culling_set("FRONT")  # back faces only: one fragment per beam and pixel
+                proxy.bind()
+                proxy.uniform_float("VP", vp)
+                proxy.uniform_float("pad", 1e-4)
+                proxy.uniform_sampler("gbuf_pos", targets.pos)
+                for chunk, beam_tex in zip(chunks, beam_texs):  # one draw call per 8 M beams
+                    proxy.uniform_sampler("beams", beam_tex)
+                    resources.box_batch().draw_instanced(proxy, instance_count=chunk.stop - chunk.start)
+                gpu.state.face_culling_set("NONE")
+                gpu.state.blend_set("NONE")
+                gpu.state.depth_test_set("NONE")
+        lap("beam accumulation")
+
+        with targets.composite.bind():
+            targets.composite.clear(color=(0.0, 0.0, 0.0, 0.0))
+            composite.bind()
+            resources.set_uniform(composite, "float", "colour", tuple(float(c) for c in beams.colour))
+            resources.set_uniform(composite, "float", "flat_to_light", tuple(float(c) for c in -beams.flat_direction))
+            resources.set_uniform(composite, "float", "ambient", float(ambient))
+            composite.uniform_sampler("accum", targets.acc)
+            composite.uniform_sampler("gbuf_nrm", targets.nrm)
+            resources.set_uniform(composite, "sampler", "gbuf_albedo", targets.albedo)
+            resources.fullscreen_batch().draw(composite)
+        lap("composite")
 
     out = resources.read_texture(targets.out, height, width)
     nrm = resources.read_texture(targets.nrm, height, width)

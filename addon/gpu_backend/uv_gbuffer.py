@@ -20,7 +20,7 @@ def texel_samples_gpu(receiver, width, height):
     albedo = gpu.types.GPUTexture((width, height), format="RGBA32F")
     framebuffer = gpu.types.GPUFrameBuffer(color_slots=(pos, nrm, albedo))
     shader = resources.gbuffer_shader(True)
-    with framebuffer.bind():
+    with resources.saved_state(), framebuffer.bind():
         framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0))
         gpu.state.depth_test_set("NONE")
         gpu.state.face_culling_set("NONE")

@@ -172,6 +172,19 @@ def _fcurves(obj):
     return [c for layer in action.layers for strip in layer.strips for bag in strip.channelbags for c in bag.fcurves]
 
 
+def zero_scale_floor():
+    """The floor plane is flattened further to scale z = 0 (a singular transform)."""
+    flat()
+    bpy.data.objects["Floor"].scale = (1.0, 1.0, 0.0)
+
+
+def folder_clash():
+    """Two receivers whose names map to the same output folder."""
+    flat()
+    bpy.data.objects["Floor"].name = "Tile/A"
+    bpy.data.objects["Wall"].name = "Tile_A"
+
+
 def nan_receiver():
     flat()
     bpy.data.objects["Floor"].data.vertices[0].co.x = float("nan")  # Blender clamps inf to FLT_MAX
@@ -185,7 +198,7 @@ def nan_light():
 SCENES = {f.__name__: f for f in (flat, no_water, two_waters, no_light, two_lights, water_empty,
                                   water_no_faces, receiver_no_faces, receiver_no_uv, nan_water, area_light, nan_at_frame_2,
                                   ngon_water, sun_below_horizon, water_moves_far, water_changes_vertex_count,
-                                  nan_receiver, nan_light)}
+                                  nan_receiver, nan_light, zero_scale_floor, folder_clash)}
 
 
 def main(out_dir):
