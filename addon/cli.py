@@ -27,41 +27,47 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+def _scene_options():
+    """Options both subcommands share: the scene file, roles, water and accumulation mode."""
+    from .core.cpu_irradiance import MODES
+
+    shared = argparse.ArgumentParser(add_help=False)
+    shared.add_argument("scene", metavar="SCENE.blend")
+    shared.add_argument("--water", metavar="NAME")
+    shared.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
+    shared.add_argument("--light", metavar="NAME")
+    shared.add_argument("--ior", type=float, default=None)
+    shared.add_argument("--mode", choices=MODES, default=MODES[0])
+    return shared
+
+
 def build_parser():
+    from .bake import BACKENDS
+    from .render_view import PASSES
+
     parser = _Parser(prog=f"blender --command {CLI_ID}",
                      description="Bake refractive water caustics (see the README).")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    bake = commands.add_parser("bake", help="bake caustic irradiance textures in UV space")
-    bake.add_argument("scene", metavar="SCENE.blend")
+    shared = _scene_options()
+    bake = commands.add_parser("bake", parents=[shared], help="bake caustic irradiance textures in UV space")
     bake.add_argument("--frames", required=True, type=parse_frames, metavar="A-B")
     bake.add_argument("--out", required=True, metavar="DIR")
-    bake.add_argument("--water", metavar="NAME")
-    bake.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
-    bake.add_argument("--light", metavar="NAME")
     bake.add_argument("--resolution", type=int, default=512, metavar="PX")
-    bake.add_argument("--backend", choices=("cpu", "gpu"), default="gpu",
+    bake.add_argument("--backend", choices=BACKENDS, default="gpu",
                       help="gpu (default) where Blender's gpu module can draw, else cpu with a warning")
-    bake.add_argument("--mode", choices=("vector", "intensity"), default="vector")
-    bake.add_argument("--ior", type=float, default=None)
     bake.add_argument("--samples", type=int, default=1, metavar="N",
                       help="average N×N sample points per texel (anti-aliasing, steadier foci); default 1")
     bake.add_argument("--no-previews", dest="previews", action="store_false",
                       help="skip the PNG previews beside the EXR files")
-    render = commands.add_parser("render", help="render the caustics seen from a camera (GPU)")
-    render.add_argument("scene", metavar="SCENE.blend")
+    render = commands.add_parser("render", parents=[shared], help="render the caustics seen from a camera (GPU)")
     render.add_argument("--camera", required=True, metavar="NAME")
     render.add_argument("--frame", required=True, type=int, metavar="F")
     render.add_argument("--out", required=True, metavar="FILE.exr")
-    render.add_argument("--pass", dest="render_pass", choices=("irradiance", "shaded"), default="irradiance")
+    render.add_argument("--pass", dest="render_pass", choices=PASSES, default=PASSES[0])
     render.add_argument("--width", type=int, metavar="W")
     render.add_argument("--height", type=int, metavar="H")
-    render.add_argument("--mode", choices=("vector", "intensity"), default="vector")
     render.add_argument("--ambient", type=float, default=0.0, metavar="K_A",
                         help="ambient irradiance K_a in W/m² for the shaded pass")
-    render.add_argument("--water", metavar="NAME")
-    render.add_argument("--receivers", type=lambda s: [n for n in s.split(",") if n], metavar="NAME,NAME")
-    render.add_argument("--light", metavar="NAME")
-    render.add_argument("--ior", type=float, default=None)
     render.add_argument("--no-hierarchy", dest="culling", action="store_const", const="flat", default="hierarchical",
                         help="cull and clamp every beam on its own (the flat reference) instead of by parent beams")
     return parser
