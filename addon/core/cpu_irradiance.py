@@ -102,7 +102,7 @@ def bin_points(beams, positions, pair_budget=2_000_000):
     point_keys[grid.order] = grid.sorted_keys
     point_cell = np.where(point_keys >= 0, np.searchsorted(occupied, point_keys), len(occupied))
     pair_cells, pair_beams = [], []
-    step = max(1, pair_budget // max(16 * len(grid.occupied_slabs), 1))
+    step = grid.beam_step(pair_budget)
     for start in range(0, len(beams), step):
         beam, keys = grid.beam_cells(start, min(start + step, len(beams)))
         slot = np.searchsorted(occupied, keys)
@@ -253,9 +253,13 @@ class _PointGrid:
         keys = (slab.ravel()[owner] * self.cells[1] + cy) * self.cells[0] + cx
         return beam.ravel()[owner], keys
 
+    def beam_step(self, pair_budget):
+        """Beams per ``beam_cells`` call so that its (beam, cell) keys stay near ``pair_budget``."""
+        return max(1, pair_budget // max(16 * len(self.occupied_slabs), 1))
+
     def beam_chunks(self, pair_budget):
         """Beam ranges whose candidate pairs fit ``pair_budget``, as (beam, cell) lists."""
-        step = max(1, pair_budget // max(16 * len(self.occupied_slabs), 1))
+        step = self.beam_step(pair_budget)
         for start in range(0, len(self.beams), step):
             stop = min(start + step, len(self.beams))
             beam, keys = self.beam_cells(start, stop)
