@@ -1,10 +1,10 @@
 """Caustic Volumes: refractive water caustics for Blender (extension entry point)."""
 
 from .addon import cli, handlers, props, ui, viewport
-from .operators import bake, materials, preview, scene_setup
+from .operators import bake, materials, preview, report, scene_setup
 
 # Registered in this order, unregistered in reverse.
-_modules = (props, bake, materials, preview, scene_setup, ui, cli, handlers, viewport)
+_modules = (props, bake, materials, preview, scene_setup, report, ui, cli, handlers, viewport)
 
 
 def register():

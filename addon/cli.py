@@ -121,6 +121,22 @@ def build_parser():
                         help="ambient irradiance K_a in W/m² for the shaded pass")
     render.add_argument("--no-hierarchy", dest="culling", action="store_const", const="flat", default="hierarchical",
                         help="cull and clamp every beam on its own (the flat reference) instead of by parent beams")
+    report = commands.add_parser("report", parents=[shared],
+                                 help="error against run time: the extension's settings and Cycles against photons")
+    report.add_argument("--out", required=True, metavar="DIR")
+    report.add_argument("--frame", type=int, metavar="F", help="the frame to measure (default: the scene's current)")
+    report.add_argument("--budget", type=float, default=600.0, metavar="SECONDS",
+                        help="wall-clock seconds for the whole report (default 600)")
+    report.add_argument("--resolution", type=int, default=128, metavar="PX", help="texels a side (default 128)")
+    report.add_argument("--noise", type=float, default=0.01, metavar="REL_L1",
+                        help="the reference's target noise, rel-L1 at the texels (default 0.01)")
+    report.add_argument("--backend", choices=BACKENDS, default="auto",
+                        help="auto/gpu: CPU settings plus GPU ones where the GPU draws; cpu: CPU only")
+    report.add_argument("--cycles", choices=("auto", "mnee", "path", "both", "none"), default="auto",
+                        help="Cycles beside it: auto (MNEE shadow caustics where they can run, else path tracing)")
+    report.add_argument("--reference-surface", dest="reference_surface", choices=("flat", "smooth"), default="flat",
+                        help="the water the reference traces: flat triangles with interpolated normals (as Blender "
+                             "renders the mesh; default) or the smooth PN surface through them")
     link = commands.add_parser("link", help="add a bake to its receivers' materials (see addon/materials.py)")
     link.add_argument("scene", metavar="SCENE.blend")
     link.add_argument("--bake", required=True, metavar="DIR")
@@ -167,6 +183,8 @@ def _run(args):
             return _render(args)
         if args.command in ("link", "unlink"):
             return _link(args)
+        if args.command == "report":
+            return _report(args)
     except CausticInputError as error:
         print(f"caustic_volumes: error: {error}", file=sys.stderr)
         return 1
@@ -269,6 +287,20 @@ def _render(args):
                               **scene_options(args))
     render(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
     print(f"caustic_volumes: wrote {out}")
+    return 0
+
+
+def _report(args):
+    from .report import ReportSettings, report
+
+    _open_blend(args.scene)
+    settings = ReportSettings(out_dir=os.path.abspath(args.out), frame=args.frame, budget=args.budget,
+                              resolution=args.resolution, noise=args.noise, backend=args.backend, cycles=args.cycles,
+                              reference_surface=args.reference_surface,
+                              **scene_options(args))
+    result = report(bpy.context, settings, log=lambda line: print(f"caustic_volumes: {line}", flush=True))
+    print(f"caustic_volumes: report of frame {result.frame} in {result.seconds:.0f} s "
+          f"({len(result.points)} points); output in {settings.out_dir}")
     return 0
 
 

@@ -97,6 +97,14 @@ class CAUSTICS_PT_bake(_Caustics, bpy.types.Panel):
             layout.operator("caustics.bake", icon="RENDER_ANIMATION")
             if progress.message:
                 layout.label(text=progress.message, icon="INFO")
+        report = context.window_manager.caustic_volumes_report
+        layout.operator("caustics.report", icon="GRAPH")
+        if report.message:
+            layout.label(text=report.message, icon="TIME" if report.running else "INFO")
+        if len(report.lines):
+            box = layout.box().column(align=True)
+            for line in report.lines:
+                box.label(text=line.text)
 
 
 _classes = (CAUSTICS_PT_main, CAUSTICS_PT_settings, CAUSTICS_PT_bake)
