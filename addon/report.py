@@ -8,7 +8,8 @@
 2. **Sweep** of the extension's settings through ``pipeline.prepare`` / ``pipeline.draw_uv``
    (water refinement K and adaptive, exact texel integration against point samples N×N in
    vector and intensity mode, shadow culling S_min, CPU and GPU backends), each point timed as
-   one frame: reading the scene + the frame state + every receiver's texture. The hierarchy is
+   one frame: reading the scene + the frame state + every receiver's texture, after one untimed
+   warm-up per backend and integration (compiled shaders, first-call costs). The hierarchy is
    left out: it only changes the cost of camera renders, which the report does not time.
 3. **Cycles** (``report_cycles``): bakes of the same receivers at 1, 2, 4, … samples, with MNEE
    shadow caustics where the scene allows and plain path tracing where only that can run.
@@ -261,8 +262,12 @@ def _measure(result, method, curve, label, config, seconds, images, reference, m
     metrics = compare(images, reference.irradiance, reference.areas, size, size, masks, names)
     flags = {level: metrics["all"][level]["rel_l1"] > RESOLVED * reference.noise[level]["rel_l1"]
              for level in ("texel", "wide")}
+    flux = [(np.sum(np.where(m, image, 0.0) * a), np.sum(np.where(m, ref, 0.0) * a))
+            for image, ref, a, m in zip(images, reference.irradiance, reference.areas, masks)]
+    total = sum(f[1] for f in flux)
     point = {"method": method, "curve": curve, "label": label, "config": config, "seconds": round(seconds, 4),
-             "errors": metrics, "resolved": flags}
+             "errors": metrics, "resolved": flags,
+             "flux_ratio": float(sum(f[0] for f in flux) / total) if total > 0 else None}
     result.points.append(point)
     return point
 
@@ -272,7 +277,7 @@ def _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, 
 
     base_seconds, per_cost = None, {}
     names = [r.name for r in data.receivers]
-    warmed = False
+    warmed = {}
     for point in sweep_points(gpu):
         backend = point.draw["backend"]
         unit = per_cost.get(backend, None if base_seconds is None else GPU_GUESS * base_seconds)
@@ -284,10 +289,11 @@ def _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, 
         options = replace(settings, **point.scene)
         variant = SceneSetup(scene_setup.roles, scene_setup.ior, options)
         draw = point.draw
-        if draw["backend"] == "gpu" and not warmed:  # shaders compiled outside the timings
+        key = (backend, draw["integration"])
+        if key not in warmed:  # first calls (shaders, caches, imports) outside the timings
             warm = prepare(None, variant, result.frame, data=data)
-            draw_uv(warm, 0, settings.resolution, 1, "vector", "gpu", draw["integration"])
-            warmed = True
+            draw_uv(warm, 0, settings.resolution, 1, "vector", backend, draw["integration"])
+            warmed[key] = True
         started = time.perf_counter()
         state = prepare(None, variant, result.frame, data=data)
         images = [draw_uv(state, index, settings.resolution, draw["samples"], draw["mode"], draw["backend"],
@@ -441,6 +447,10 @@ def _error_cell(p, level, noise):
     return f"{value:.2%}" if p["resolved"][level] else f"≤ {RESOLVED * noise:.2%} (noise floor; {value:.2%})"
 
 
+def _ratio_cell(value):
+    return "" if value is None else f"{value:.3f}"
+
+
 def markdown_text(result):
     """report.md: the table, the reference's noise, the recommendations and what Cycles could do."""
     ref = result.reference
@@ -461,15 +471,16 @@ def markdown_text(result):
              f"Errors within {RESOLVED:g}× of that are marked as at the noise floor. PSNR peak = the reference's "
              f"largest texel, {ref.get('peak_texel', 0):.3g} W/m².", "",
              f"Errors: all receivers together, area-weighted (the fraction of flux misplaced), at the texels and "
-             f"through the {WIDE}×{WIDE}-texel box filter, on texels below the water's lowest point.", "",
+             f"through the {WIDE}×{WIDE}-texel box filter, on texels below the water's lowest point; "
+             "*flux / reference*: the light the method puts on those texels over the reference's.", "",
              "| method | setting | s/frame | rel-L1 texels | RMSE texels (W/m²) | PSNR texels (dB) | rel-L1 "
-             f"{WIDE}× | PSNR {WIDE}× (dB) |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             f"{WIDE}× | PSNR {WIDE}× (dB) | flux / reference |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for p in sorted(result.points, key=lambda q: (q["curve"], q["seconds"])):
         e = p["errors"]["all"]
         lines.append(f"| {p['curve']} | {p['label']} | {p['seconds']:.3f} | {_error_cell(p, 'texel', n_texel)} | "
                      f"{e['texel']['rmse']:.3g} | {e['texel']['psnr']:.1f} | {_error_cell(p, 'wide', n_wide)} | "
-                     f"{e['wide']['psnr']:.1f} |")
+                     f"{e['wide']['psnr']:.1f} | {_ratio_cell(p.get('flux_ratio'))} |")
     if result.skipped:
         lines += ["", "Skipped for the budget: " + "; ".join(f"{s['curve']} {s['label']}" for s in result.skipped)]
     rec = result.recommended
@@ -507,7 +518,8 @@ def markdown_text(result):
 
 
 def plot_series(result):
-    """(series, floors) for the plot: one (label, seconds, rel-L1 at the texels) per curve."""
+    """(series, floors) for the plot: one (label, seconds, rel-L1 at the texels) per curve, its points
+    in the order measured (the order of the swept setting: refinement, samples)."""
     curves = {}
     for p in result.points:
         curves.setdefault(p["curve"], []).append((p["seconds"], p["errors"]["all"]["texel"]["rel_l1"]))
@@ -533,9 +545,8 @@ def write_plot(path, result, use_matplotlib=True):
         write_png(path, image)
         return "numpy"
     figure, axes = pyplot.subplots(figsize=(8, 5.5), dpi=110)
-    for label, xs, ys in series:
-        order = np.argsort(xs)
-        axes.loglog(np.asarray(xs)[order], np.asarray(ys)[order], marker="o", label=label)
+    for label, xs, ys in series:  # each curve in the order of its setting
+        axes.loglog(xs, ys, marker="o", label=label)
     for label, y in floors:
         axes.axhline(y, color="grey", linestyle="--", label=label)
     axes.set_xlabel("seconds per frame")

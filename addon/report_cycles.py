@@ -77,7 +77,8 @@ class CyclesBaker:
         self.scene, self.roles, self.ior, self.resolution = scene, roles, float(ior), int(resolution)
         self.light_scale = float(light_scale)
         self._prepared = None
-        self.images = {}
+        light = roles.light.data
+        self.light_size = (float(light.angle) if light.type == "SUN" else float(light.shadow_soft_size))
 
     def _prepare(self, method):
         bpy, scene, roles = self.bpy, self.scene, self.roles
@@ -108,11 +109,11 @@ class CyclesBaker:
                 obj.hide_render = True
         light = roles.light.data
         light.cycles.is_caustics_light = method == "mnee"
-        if method == "mnee":
-            if light.type == "SUN":
-                light.angle = 0.0
-            else:
-                light.shadow_soft_size = 0.0
+        size = 0.0 if method == "mnee" else self.light_size  # MNEE: a delta light, like the extension's
+        if light.type == "SUN":
+            light.angle = size
+        else:
+            light.shadow_soft_size = size
         glass = bpy.data.materials.new("caustic_report_glass")
         if bpy.app.version < (5, 0, 0):
             glass.use_nodes = True

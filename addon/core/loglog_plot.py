@@ -77,7 +77,8 @@ def _label(exponent):
 def draw_loglog(series, hlines=(), width=900, height=600, x_label="", y_label="", title=""):
     """(height, width, 3) uint8 log–log plot, bottom row first.
 
-    series: list of (label, xs, ys) with positive values (others are left out); hlines: list of
+    series: list of (label, xs, ys) with positive values (others are left out), each joined in its
+    given order; hlines: list of
     (label, y) drawn dashed in grey across the plot.
     """
     image = np.full((height, width, 3), 255, dtype=np.uint8)
@@ -125,9 +126,7 @@ def draw_loglog(series, hlines=(), width=900, height=600, x_label="", y_label=""
     for k, (label, x, y) in enumerate(points):
         colour = PALETTE[k % len(PALETTE)]
         ok = (x > 0) & (y > 0)
-        px, py = to_px(x[ok], y[ok])
-        order = np.argsort(px)
-        px, py = px[order], py[order]
+        px, py = to_px(x[ok], y[ok])  # joined in the order given (e.g. of a setting)
         for a in range(len(px) - 1):  # the points of one curve
             _line(image, px[a], py[a], px[a + 1], py[a + 1], colour)
         for a in range(len(px)):

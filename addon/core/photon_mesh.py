@@ -11,8 +11,8 @@ Model (water space, m, W; one white light of unit colour, the colour scales the 
   vertex normals the bake uses (``frame_state.water_normals`` with the same ``normals`` option),
   interpolated linearly and normalised at each photon: the surface Cycles shades. With
   ``surface='smooth'`` it is instead the smooth surface through the same vertices and normals:
-  curved PN triangles as Vlachos et al. 2001 publish them (cubic positions, quadratic normals),
-  written here on their own; the photons' flux then follows the patch's own area element. The
+  curved PN triangles after Vlachos et al. 2001 (cubic positions, quadratic normals with the
+  quadratic Bézier weights), written here on their own; the photons' flux then follows the patch's own area element. The
   beams' refinement (``core.refine``) refines towards such a surface (its normal field differs
   in a third-order mid-edge correction), so the two references bracket what refinement does: it
   departs from the flat-triangle surface and converges to the smooth one. Winding and normals are
@@ -56,7 +56,6 @@ from .ranges import chunks_by_weight, expand_boxes
 from .raycast import TriangleBVH
 
 SURFACES = ("flat", "smooth")
-PN_STEP = 1e-5  # barycentric step of the smooth patch's area element (finite differences)
 CHUNK = 1 << 16  # photons traced together
 CLIP_BUDGET = 1 << 20  # (triangle, texel) pairs clipped at once in texel_patch_areas
 T_MIN = 1e-7  # rays start this fraction of the scene's size past their origin
@@ -177,15 +176,13 @@ def pn_patch(corners, normals, bary):
     corners (n, 3, 3) m and normals (n, 3, 3) unit, per point; bary (n, 3). Vlachos et al. 2001:
     cubic Bézier positions with b₂₁₀ = (2Pᵢ + Pⱼ − wᵢⱼNᵢ)/3, wᵢⱼ = (Pⱼ − Pᵢ)·Nᵢ, b₁₁₁ = E + (E − V)/2;
     quadratic normals with n₁₁₀ ∝ Nᵢ + Nⱼ − vᵢⱼ(Pⱼ − Pᵢ), vᵢⱼ = 2(Pⱼ − Pᵢ)·(Nᵢ + Nⱼ)/|Pⱼ − Pᵢ|², weighted
-    wᵢwⱼ. The area vector is ∂p/∂b₁ × ∂p/∂b₂ by central differences (``PN_STEP``).
+    2wᵢwⱼ (the quadratic Bézier triangle; Vlachos et al. write wᵢwⱼ, first order only). The area
+    vector is ½(∂p/∂b₁ − ∂p/∂b₀) × (∂p/∂b₂ − ∂p/∂b₀).
     """
     control = _pn_control(corners, normals)
     b = np.asarray(bary, dtype=np.float64)
-    x = _pn_point(control, b)
-    h = PN_STEP
-    du = _pn_point(control, b + [-h, h, 0.0]) - _pn_point(control, b + [h, -h, 0.0])
-    dv = _pn_point(control, b + [-h, 0.0, h]) - _pn_point(control, b + [h, 0.0, -h])
-    area = 0.5 * np.cross(du, dv) / (4.0 * h * h)
+    x, partial = _pn_point(control, b)
+    area = 0.5 * np.cross(partial[1] - partial[0], partial[2] - partial[0])
     p, n = corners, normals
     mids = []
     for i, j in ((0, 1), (1, 2), (2, 0)):  # three edges
@@ -217,10 +214,21 @@ _PN_TERMS = ((3, 0, 0, 1), (0, 3, 0, 1), (0, 0, 3, 1), (2, 1, 0, 3), (1, 2, 0, 3
 
 
 def _pn_point(control, b):
+    """Points (n, 3) of the cubic patches at barycentrics b (n, 3) and their partial derivatives
+    ∂p/∂bₖ (3, n, 3)."""
     x = np.zeros((len(b), 3))
+    partial = np.zeros((3, len(b), 3))
+    powers = [[np.ones(len(b))] + [b[:, c] ** e for e in (1, 2, 3)] for c in range(3)]
     for k, (i, j, m, weight) in enumerate(_PN_TERMS):  # ten control points
-        x += (weight * b[:, 0] ** i * b[:, 1] ** j * b[:, 2] ** m)[:, None] * control[:, k]
-    return x
+        exponents = (i, j, m)
+        x += (weight * powers[0][i] * powers[1][j] * powers[2][m])[:, None] * control[:, k]
+        for c in range(3):  # three barycentric coordinates
+            if exponents[c]:
+                e = list(exponents)
+                e[c] -= 1
+                factor = weight * exponents[c] * powers[0][e[0]] * powers[1][e[1]] * powers[2][e[2]]
+                partial[c] += factor[:, None] * control[:, k]
+    return x, partial
 
 
 # ---------------------------------------------------------------------- the tracer
