@@ -518,12 +518,13 @@ def markdown_text(result):
 
 
 def plot_series(result):
-    """(series, floors) for the plot: one (label, seconds, rel-L1 at the texels) per curve, its points
-    in the order measured (the order of the swept setting: refinement, samples)."""
+    """(series, floors) for the plot: one (label, seconds, rel-L1 at the texels, point labels) per
+    curve, its points in the order measured (the order of the swept setting: refinement, samples)."""
     curves = {}
     for p in result.points:
-        curves.setdefault(p["curve"], []).append((p["seconds"], p["errors"]["all"]["texel"]["rel_l1"]))
-    series = [(name, [s for s, _ in pts], [e for _, e in pts]) for name, pts in curves.items()]
+        curves.setdefault(p["curve"], []).append((p["seconds"], p["errors"]["all"]["texel"]["rel_l1"], p["label"]))
+    series = [(name, [s for s, _, _ in pts], [e for _, e, _ in pts], [t for _, _, t in pts])
+              for name, pts in curves.items()]
     noise = result.reference.get("noise", {}).get("texel", {}).get("rel_l1", 0.0)
     return series, [("reference noise", noise)] if noise > 0 else []
 
@@ -541,12 +542,16 @@ def write_plot(path, result, use_matplotlib=True):
         except ImportError:
             use_matplotlib = False
     if not use_matplotlib:
-        image = draw_loglog(series, floors, x_label="seconds per frame", y_label="rel-L1", title=title)
+        image = draw_loglog([s[:3] for s in series], floors, x_label="seconds per frame", y_label="rel-L1",
+                            title=title)
         write_png(path, image)
         return "numpy"
     figure, axes = pyplot.subplots(figsize=(8, 5.5), dpi=110)
-    for label, xs, ys in series:  # each curve in the order of its setting
+    for label, xs, ys, names in series:  # each curve in the order of its setting
         axes.loglog(xs, ys, marker="o", label=label)
+        for x, y, name in zip(xs, ys, names):
+            short = name.replace(" samples", "").replace("refine auto (3)", "auto").replace("refine ", "K")
+            axes.annotate(short, (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6, alpha=0.8)
     for label, y in floors:
         axes.axhline(y, color="grey", linestyle="--", label=label)
     axes.set_xlabel("seconds per frame")
