@@ -1,20 +1,24 @@
-"""Benchmarks: ``./dev bench [bake|gpu|redraw|preview|culling|frames|accuracy|all] [--frames N] [--sizes …]``.
+"""Benchmarks: ``./dev bench [bake|gpu|redraw|preview|culling|frames|shadows|accuracy|farm|planner|all]
+[--frames N] [--sizes …]``.
 
-culling   culling+clamping time, flat against hierarchical, at 120² … 1000² for the paper's
-          four views, and the hierarchy's update cost (bench/hierarchy.py, no Blender needed)
-frames    whole GPU frames at 1024×768 with flat and hierarchical culling, the four views,
-          with the images compared (they must be the same)
+bake      CPU bake time per frame on the demo pool scene for 120², 160², 200² water
+          meshes (the paper's sizes), split into prepare (scene reading, beams, hierarchy),
+          UV raster, irradiance and file writing; all sizes measured in one run.
 gpu       GPU camera render at 1024×768 (the paper's Table 2 settings) per stage, fps,
           and the CPU backend at the same pixels (the ratio); GPU vs CPU UV bake
 redraw    a camera redraw from a cached frame state against the full path (prepare + upload +
           passes + readback), and a new view of a cached state
 preview   the live viewport preview at 1024×768 (bench/preview.py): redraw with nothing changed,
           orbit with the water unchanged, playback with new water every frame, time per stage
-bake      CPU bake time per frame on the demo pool scene for 120², 160², 200² water
-          meshes (the paper's sizes), split into prepare (scene reading, beams, hierarchy),
-          UV raster, irradiance and file writing; all sizes measured in one run.
-accuracy  error against run time: rel-L1 of the beam method against 10⁷ photons
-          (tests/reference) for water meshes 50² … 400², with the time each took.
+culling   culling+clamping time, flat against hierarchical, at 120² … 1000² for the paper's
+          four views, and the hierarchy's update cost (bench/hierarchy.py, no Blender needed)
+frames    whole GPU frames at 1024×768 with flat and hierarchical culling, the four views,
+          with the images compared (they must be the same)
+shadows   the shadow passes' cost and shadow culling's gain against --no-shadows (bench/shadows.py)
+accuracy  error against time per frame for UV bakes on the issue's two wave scenes, every
+          setting, and the Pareto front (bench/accuracy_scenes.py)
+farm      a 100-frame bake serial, with --workers 2 and on Dask (bench/farm.py)
+planner   what the per-frame plan saves on scenes that need less (bench/planner.py)
 """
 
 import argparse

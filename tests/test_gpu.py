@@ -9,6 +9,7 @@ import pytest
 from test_beams_vs_photons import BOUNDS, EXTENT, FIELD, FLOOR, TO_LIGHT
 
 from addon.core.cpu_irradiance import irradiance_at_points
+from addon.core.hierarchy import look_at_matrix, perspective_matrix
 from helpers import IOR, field_beams, plane_bin_average, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 from reference.photon_tracer import Plane, trace
@@ -48,21 +49,7 @@ def sphere_receiver(centre, radius, n=24):
 
 def look_at(eye, target, width, height, fov_degrees=60.0, near=0.05, far=50.0):
     """OpenGL perspective × view matrix (4×4, float64) looking from ``eye`` to ``target``."""
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    up = np.array([0, 0, 1.0]) if abs(f[2]) < 0.99 else np.array([0, 1.0, 0])
-    s = np.cross(f, up)
-    s /= np.linalg.norm(s)
-    u = np.cross(s, f)
-    view = np.eye(4)
-    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
-    view[:3, 3] = -view[:3, :3] @ eye
-    t = 1 / np.tan(np.radians(fov_degrees) / 2)
-    proj = np.zeros((4, 4))
-    proj[0, 0], proj[1, 1] = t * height / width, t
-    proj[2, 2], proj[2, 3] = (far + near) / (near - far), 2 * far * near / (near - far)
-    proj[3, 2] = -1
-    return proj @ view
+    return perspective_matrix(fov_degrees, width / height, near, far) @ look_at_matrix(eye, target)
 
 
 POOL = [

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from test_bake_cli import read_exr
 
+from addon.core.hierarchy import look_at_matrix
 from conftest import flat_board_scene
 
 pytestmark = pytest.mark.blender
@@ -39,19 +40,7 @@ def flat_floor_irradiance():
     return SUN_STRENGTH * cos_i * (1 - 0.5 * (rs * rs + rp * rp))
 
 
-def look_at(eye, target):
-    """World → camera view matrix (OpenGL: the camera looks along its −z)."""
-    eye = np.asarray(eye, float)
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    up = np.array([0, 0, 1.0]) if abs(f[2]) < 0.99 else np.array([0, 1.0, 0])
-    s = np.cross(f, up)
-    s /= np.linalg.norm(s)
-    u = np.cross(s, f)
-    view = np.eye(4)
-    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
-    view[:3, 3] = -view[:3, :3] @ eye
-    return view
+look_at = look_at_matrix  # world → camera view matrix (OpenGL: the camera looks along its −z)
 
 
 def perspective(width, height, fov_degrees=50.0, near=0.05, far=50.0):
