@@ -404,7 +404,7 @@ def time_at_error(points, error, level="texel"):
 def equal_error_ratio(point, curve, level="texel"):
     """Seconds per frame of ``curve`` (one method's points) at ``point``'s error over ``point``'s:
     interpolated log–log along the curve's lower envelope; where the curve never gets that low,
-    a lower bound from its best point (``bound`` true)."""
+    a lower bound: its longest run's seconds (``bound`` true; ``other_best_error`` its least error)."""
     error, seconds = point["errors"]["all"][level]["rel_l1"], point["seconds"]
     ordered = sorted(curve, key=lambda p: p["seconds"])
     times = np.array([p["seconds"] for p in ordered])
@@ -508,8 +508,9 @@ def markdown_text(result):
             else:
                 bound = "≥ " if r["bound"] else ""
                 lines.append(f"- {key}: {bound}{r['ratio']:.1f}× the extension's {r['extension_seconds']:.3f} s at "
-                             f"rel-L1 {r['error']:.2%}" + (f" (its best: {r['other_best_error']:.2%} in "
-                                                           f"{r['other_seconds']:.1f} s)" if r["bound"] else ""))
+                             f"rel-L1 {r['error']:.2%}" + (f" (it got no lower than {r['other_best_error']:.2%} "
+                                                           f"in up to {r['other_seconds']:.1f} s per frame)"
+                                                           if r["bound"] else ""))
     for title, items in (("Notes", result.notes), ("Warnings", result.warnings)):
         if items:
             lines += ["", f"## {title}"] + [f"- {item}" for item in items]

@@ -61,7 +61,12 @@ class PointBins:
     cell_beams: np.ndarray
 
 
-def bin_points(beams, positions, pair_budget=2_000_000, prefiltered=False):
+# Candidate (beam, point) pairs tested at once: ~50 MB of temporaries. Larger chunks gain no speed,
+# and on machines where fresh memory is costly to map (these VMs: 1 s per GB) they lose several-fold.
+PAIR_BUDGET = 250_000
+
+
+def bin_points(beams, positions, pair_budget=PAIR_BUDGET, prefiltered=False):
     """The candidate lists that ``cpu_irradiance.light_sums`` tests, as ``PointBins``;
     ``prefiltered``: the beams were already culled to the points' box (no flat box test)."""
     positions = np.asarray(positions, dtype=np.float64)

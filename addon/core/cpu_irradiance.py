@@ -27,14 +27,14 @@ everywhere give bit for bit the unshadowed result.
 import numpy as np
 
 from .beams import EDGES
-from .candidates import PointGrid, beams_reaching_rows
+from .candidates import PAIR_BUDGET, PointGrid, beams_reaching_rows
 from .shadows import reach_bias
 
 VECTOR, INTENSITY = "vector", "intensity"
 MODES = (VECTOR, INTENSITY)
 
 
-def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=2_000_000, prefiltered=False,
+def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=PAIR_BUDGET, prefiltered=False,
                          blocked_below=None):
     """Irradiance (P, 3) RGB, W/m², at ``positions`` (P, 3) with unit ``normals`` (P, 3).
 
@@ -52,7 +52,7 @@ def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=2_0
     return resolve_irradiance(beams, vectors, density, normals, mode)
 
 
-def light_sums(beams, positions, pair_budget=2_000_000, prefiltered=False, blocked_below=None, want_vectors=True):
+def light_sums(beams, positions, pair_budget=PAIR_BUDGET, prefiltered=False, blocked_below=None, want_vectors=True):
     """Per point: V = Σ H·(−d)/|d.z| (P, 3) and Σ H (P,) over the beams containing it,
     per unit light colour (W/m²). ``prefiltered``: the beams were already culled to the
     points' box (e.g. by the frame's hierarchy), so the flat box test is skipped.

@@ -41,7 +41,7 @@ MAX_CONDITION = 1e7  # 1-norm condition number of the scaled normal equations
 MIN_NEIGHBOURS = {2: 7, 3: 12}  # distinct ring neighbours needed per fit degree
 WEIGHT_WIDTH = 0.5  # Gaussian weight width, in units of the ring's RMS radius
 RIDGE = 1e-12  # relative ridge on the scaled normal equations
-PAIR_BUDGET = 1 << 20  # (vertex, neighbour) pairs handled at once (memory bound)
+PAIR_BUDGET = 1 << 17  # (vertex, neighbour) pairs handled at once (memory bound)
 
 _UP = np.array([0.0, 0.0, 1.0])
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from .optics import refract_into_water
 
-PAIR_BUDGET = 1 << 20  # lattice points evaluated at once (memory bound)
+PAIR_BUDGET = 1 << 17  # lattice points evaluated at once (memory bound)
 # The quadratic normal field n = Σ wᵢ²Nᵢ + 2Σ wᵢwⱼ·c_ij (a Bézier triangle: Vlachos et al. weight
 # the mid-edge terms by wᵢwⱼ, not 2wᵢwⱼ, which mixes unit and half-sum magnitudes and is only
 # first-order: ≈ 3× the normal error here). On a curve whose tangent angle is θ(s) = κs + ½κ's²,
