@@ -94,14 +94,31 @@ def pytest_report_header(config):
     return "blender: {:s}{:s}".format(BLENDER, " (real Blender)" if USES_REAL_BLENDER else " (bpy launcher)")
 
 
+_EXIT_STATUS = []  # the session's exit status, for pytest_unconfigure
+
+
 def pytest_sessionfinish(session, exitstatus):
     """Free the GPU backend's cached objects while Blender's GPU context still exists."""
+    _EXIT_STATUS.append(int(exitstatus))
     backend = sys.modules.get("addon.gpu_backend")
     if backend is not None:
         import gc
 
         backend.free()
         gc.collect()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """With bpy 4.x loaded in this process, end it here, after pytest's report: bpy 4.5's exit
+    handlers deadlock (its file-closing thread waits on a condition variable that the exit handler
+    destroys, so the process never ends once a test has read or written a file through Blender)."""
+    bpy = sys.modules.get("bpy")
+    if bpy is None or bpy.app.version >= (5, 0, 0) or not _EXIT_STATUS:
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(_EXIT_STATUS[-1])
 
 
 @pytest.fixture(scope="session")
