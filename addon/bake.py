@@ -27,6 +27,7 @@ from .core.diagnosis import check_float32_range, fits_float32, unlit_receiver
 from .core.errors import CausticInputError
 from .core.fingerprint import fingerprint
 from .core.image_io import TEMP_PREFIX, png16_counts, write_exr, write_png, write_png16, write_text_atomic
+from .core.plain_json import plain
 from .core.plan import choose_mode
 from .core.projector import PROJECTOR, projector_receiver
 from .gpu_backend import choose_backend, gpu_status
@@ -431,20 +432,9 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         outputs[receiver.name] = entry
     return {"frame": frame, "beams": len(state.beams), "flux_w_rgb": [float(f) for f in state.beams.total_flux],
             "receivers": outputs, "timing": {k: round(v, 4) for k, v in timing.items()},
-            "passes": _jsonable(state.passes), "mode": mode,
+            "passes": plain(state.passes), "mode": mode,
             "plan": {**plan, "unlit": (f"{', '.join(unlit)}: no beam reaches it, zeros" if unlit
                                        else "every receiver is reached" if "unlit" not in force else "forced")}}
-
-
-def _jsonable(value):
-    """``value`` with numpy scalars made plain Python numbers (for bake.json)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def _refuse_overflow(state, index, settings, backend, image, mode):

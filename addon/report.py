@@ -40,6 +40,7 @@ from .core.frame_state import water_normals
 from .core.image_io import write_png, write_text_atomic
 from .core.loglog_plot import draw_loglog
 from .core.photon_mesh import SURFACES, MeshPhotonTracer, converge
+from .core.plain_json import plain
 from .core.uv_raster import rasterize_uv
 from .settings import MAX_TEXTURE_SIZE, SceneSettings, check_scene_settings, check_writable
 
@@ -580,23 +581,8 @@ def write_outputs(out_dir, result):
     drawn = write_plot(os.path.join(out_dir, result.plot), result)
     result.notes.append(f"plot drawn with {drawn}")
     write_text_atomic(os.path.join(out_dir, "report.csv"), csv_text(result))
-    write_text_atomic(os.path.join(out_dir, "report.json"), json.dumps(_jsonable(asdict(result)), indent=2))
+    write_text_atomic(os.path.join(out_dir, "report.json"), json.dumps(plain(asdict(result), finite=True), indent=2))
     write_text_atomic(os.path.join(out_dir, "report.md"), markdown_text(result))
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def summary_lines(data, limit=24):
