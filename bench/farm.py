@@ -7,13 +7,12 @@ for byte with the serial bake's.
 """
 
 import argparse
-import filecmp
 import importlib.util
 import os
 import sys
 import tempfile
 
-from commands import BLENDER, REPO, images, run
+from commands import BLENDER, REPO, build_pool, compare_images, run
 
 
 def main(argv):
@@ -23,9 +22,7 @@ def main(argv):
     parser.add_argument("--grid", type=int, default=120)
     args = parser.parse_args(argv)
     work = tempfile.mkdtemp(prefix="cv-bench-farm-")
-    scene = os.path.join(work, "pool.blend")
-    run(BLENDER, "-b", "--python", os.path.join(REPO, "examples", "pool_scene.py"), "--", "--out", scene,
-        "--grid", args.grid)
+    scene = build_pool(work, args.grid)
     frames = f"1-{args.frames}"
     options = ["--resolution", args.resolution, "--backend", "cpu", "--no-previews"]
     modes = {"serial": [BLENDER, "--command", "caustic_volumes", "bake", scene, "--frames", frames],
@@ -45,9 +42,7 @@ def main(argv):
         if serial_out is None:
             serial_seconds, serial_out, same = seconds, out, "—"
         else:
-            names = images(serial_out)
-            _, mismatch, errors = filecmp.cmpfiles(serial_out, out, names, shallow=False)
-            same = "yes" if names == images(out) and not mismatch and not errors else "NO"
+            same = "yes" if compare_images(serial_out, out)[0] else "NO"
         print(f"{name:>14} {seconds:>9.1f} {seconds / args.frames:>9.3f} {serial_seconds / seconds:>8.2f}× "
               f"{same:>11}")
 

@@ -13,12 +13,11 @@ picked intensity the largest difference relative to the image's peak is shown in
 """
 
 import argparse
-import filecmp
 import os
 import sys
 import tempfile
 
-from commands import BLENDER, REPO, images, run
+from commands import BLENDER, build_pool, compare_images, run
 
 VARIANTS = {
     "demo pool": "pass",
@@ -40,9 +39,7 @@ def main(argv):
     parser.add_argument("--grid", type=int, default=120)
     args = parser.parse_args(argv)
     work = tempfile.mkdtemp(prefix="cv-bench-planner-")
-    base = os.path.join(work, "pool.blend")
-    run(BLENDER, "-b", "--python", os.path.join(REPO, "examples", "pool_scene.py"), "--", "--out", base,
-        "--grid", args.grid)
+    base = build_pool(work, args.grid)
     print(f"\nPlanner: seconds per frame over {args.frames} frames, 7 receivers at {args.resolution}², CPU backend "
           f"(Blender start-up included), planned against --force all, in one run")
     print(f"{'scene':>18} {'planned s/f':>12} {'forced s/f':>11} {'ratio':>6} {'same files':>11}  "
@@ -61,10 +58,9 @@ def main(argv):
             outs[label] = out
             if label == "planned":
                 plan = summarise(stdout)
-        names = images(outs["planned"])
-        _, mismatch, errors = filecmp.cmpfiles(outs["planned"], outs["forced"], names, shallow=False)
-        same = "yes" if names == images(outs["forced"]) and not mismatch and not errors else "NO"
-        if same == "NO" and not errors and names == images(outs["forced"]):
+        identical, mismatch = compare_images(outs["planned"], outs["forced"])
+        same = "yes" if identical else "NO"
+        if mismatch:  # the same files, some with other bytes: mode auto's tolerance
             same = f"±{largest_difference(outs, [n for n in mismatch if n.endswith('.exr')]):.0e}"
         planned, forced = seconds["planned"] / args.frames, seconds["forced"] / args.frames
         print(f"{name:>18} {planned:>12.3f} {forced:>11.3f} {forced / planned:>5.2f}× {same:>11}  {plan}", flush=True)
@@ -72,19 +68,13 @@ def main(argv):
 
 def largest_difference(outs, names):
     """Largest |planned − forced| / max(forced) over the EXR files that differ (mode auto's tolerance)."""
-    import bpy
     import numpy as np
+    from test_bake_cli import read_exr
 
     worst = 0.0
     for name in names:
-        pixels = []
-        for label in ("planned", "forced"):
-            image = bpy.data.images.load(os.path.join(outs[label], name))
-            values = np.empty(image.size[0] * image.size[1] * 4, np.float32)
-            image.pixels.foreach_get(values)
-            bpy.data.images.remove(image)
-            pixels.append(values.astype(np.float64))
-        worst = max(worst, float(np.abs(pixels[0] - pixels[1]).max() / max(pixels[1].max(), 1e-30)))
+        planned, forced = (read_exr(os.path.join(outs[label], name)) for label in ("planned", "forced"))
+        worst = max(worst, float(np.abs(planned - forced).max() / max(forced.max(), 1e-30)))
     return worst
 
 
