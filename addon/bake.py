@@ -29,11 +29,12 @@ from .core.fingerprint import fingerprint
 from .core.image_io import TEMP_PREFIX, png16_counts, write_exr, write_png, write_png16, write_text_atomic
 from .core.plain_json import plain
 from .core.plan import choose_mode
-from .core.projector import PROJECTOR, projector_receiver
+from .core.projector import PROJECTOR
 from .gpu_backend import choose_backend, gpu_status
 from .pipeline import UVImage, draw_uv, frame_restored, prepare, read_frame, setup
 from .scene import blend_filepath
 from .settings import REPORT_FILE, BakeSettings, check_bake, receiver_folders
+from .settings_schema import pixel_fields
 
 __all__ = ("BakeInterrupted", "BakeJob", "BakeReport", "BakeSettings", "bake", "bake_frame")
 
@@ -206,10 +207,7 @@ class BakeJob:
         settings, report = self.settings, self.report
         self.context.scene.frame_set(frame)
         data = read_frame(self.context.evaluated_depsgraph_get(), self.scene_setup)
-        projection = None
-        if data.projected:
-            plane, projection = projector_receiver(data.projected, data.light_flat_direction())
-            data.receivers.append(plane)
+        projection = data.projection
         key = frame_fingerprint(data, settings, report.backend, self.folders)
         if settings.resume:
             old = bake_records.read_record(settings.out_dir, frame)
@@ -363,10 +361,7 @@ def write_report(path, report):
 def frame_fingerprint(data, settings, backend, folders):
     """Fingerprint of everything a frame's images depend on: the evaluated scene data, the
     settings that change pixels, the backend that ran, the output names and this version."""
-    pixels = {k: getattr(settings, k) for k in ("resolution", "samples", "mode", "previews", "half", "png16",
-                                                 "projector", "integration", "normals",
-                                                 "refine", "refine_adaptive", "shadows", "shadow_tolerance",
-                                                 "light_scale")}
+    pixels = {k: getattr(settings, k) for k in pixel_fields("bake")}
     return fingerprint(data.water, data.receivers, data.light, data.ior, data.space, pixels, backend,
                        folders, VERSION)
 

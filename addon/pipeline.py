@@ -19,6 +19,7 @@ from .core.cpu_irradiance import irradiance_at_points, resolve_irradiance
 from .core.diagnosis import check_beam_range, frame_warnings
 from .core.footprints import integrate_texels
 from .core.frame_state import FrameOptions, build_frame_state
+from .core.projector import projector_receiver
 from .core.uv_raster import average_subsamples, rasterize_uv
 from .scene import Roles, read_scene, resolve_roles, scene_ior
 from .settings import BAND_SAMPLES, check_scene_settings
@@ -34,37 +35,42 @@ class SceneSetup:
 
 
 def setup(scene, settings):
-    """Resolve ``settings`` (a ``SceneSettings``) in ``scene``; raises ``CausticInputError``."""
+    """Resolve ``settings`` (a ``SceneSettings``) in ``scene``; raises ``CausticInputError``.
+
+    The water's IOR: ``settings.ior`` when given, else the water material's, else the panel's."""
     check_scene_settings(settings)
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light,
                           projector=getattr(settings, "projector", False))
-    ior = settings.ior if settings.ior is not None else scene_ior(scene)
+    ior = settings.ior if settings.ior is not None else roles.ior if roles.ior is not None else scene_ior(scene)
     return SceneSetup(roles, float(ior), settings)
 
 
-def read_frame(depsgraph, scene_setup, occluders=False):
-    """The evaluated scene (``SceneData``) at the depsgraph's frame, before anything is built;
-    the light's strength multiplied by the settings' ``light_scale``; ``occluders``: also read
-    the occluders' meshes (``data.occluders``)."""
-    data = read_scene(depsgraph, scene_setup.roles, scene_setup.ior, occluders=occluders)
-    scale = getattr(scene_setup.settings, "light_scale", 1.0)
-    if scale != 1.0:
-        data.light = replace(data.light, strength=data.light.strength * scale)
+def read_frame(depsgraph, scene_setup):
+    """The evaluated scene (``SceneData``) at the depsgraph's frame, before anything is built: the
+    one reader of Blender data per frame, reading what the settings need and nothing else (the
+    occluders' meshes when shadows are on; the projector map's plane, appended to the receivers,
+    when receivers are projected). The light's strength is multiplied by ``light_scale``."""
+    settings = scene_setup.settings
+    data = read_scene(depsgraph, scene_setup.roles, scene_setup.ior, occluders=settings.shadows)
+    if settings.light_scale != 1.0:
+        data.light = replace(data.light, strength=data.light.strength * settings.light_scale)
+    if data.projected:
+        plane, data.projection = projector_receiver(data.projected, data.light_flat_direction())
+        data.receivers.append(plane)
     return data
 
 
-def prepare(depsgraph, scene_setup, frame, previous=None, data=None, occluders=None):
+def prepare(depsgraph, scene_setup, frame, previous=None, data=None):
     """The ``FrameState`` of the depsgraph's current evaluation (animation frame ``frame``):
     ``core.frame_state.build_frame_state`` with the settings' ``FrameOptions``.
 
     previous: the state of the frame before, whose hierarchy is reused (and updated: do not
     draw ``previous`` again) while the water's topology stays the same; data: the frame's
-    ``SceneData`` when already read (``read_frame``), else it is read from ``depsgraph``;
-    occluders: read the occluders' meshes (default: when shadows are on).
+    ``SceneData`` when already read (``read_frame``), else it is read from ``depsgraph``.
     """
     options = FrameOptions.from_settings(scene_setup.settings)
     if data is None:
-        data = read_frame(depsgraph, scene_setup, options.shadows if occluders is None else occluders)
+        data = read_frame(depsgraph, scene_setup)
     state = build_frame_state(data, options, frame, previous)
     check_beam_range(state.beams, data.light_name, float(data.light.strength))
     state.warnings.extend(frame_warnings(data, state.beams))

@@ -3,21 +3,20 @@ found), and the window manager's bake progress (not saved with the file)."""
 
 import bpy
 
-from .core.cpu_irradiance import MODES
+from .settings_schema import FIELDS
 
 ROLE_ITEMS = (
     ("AUTO", "Auto", "Let auto-detection decide (see the README)"),
     ("WATER", "Water", "The refracting water surface"),
     ("RECEIVER", "Receiver", "An underwater surface that receives caustics"),
-    ("OCCLUDER", "Occluder", "An object above the water: hides caustics behind it in the preview "
-                             "(its shadows are not computed yet)"),
+    ("OCCLUDER", "Occluder", "An object that casts shadows on the caustics (above or under the water) "
+                             "and receives no bake"),
     ("IGNORE", "Ignore", "Never used by Caustic Volumes"),
 )
 MODE_DESCRIPTIONS = {
     "vector": "Sum the beams' light vectors, then the receiver's cosine: exact on walls and floors",
     "intensity": "Sum the beams' flux densities with the flat water's cosine: exact on horizontal floors only",
 }
-MODE_ITEMS = tuple((mode, mode.capitalize(), MODE_DESCRIPTIONS.get(mode, mode)) for mode in MODES)
 LEVEL_ITEMS = (("OK", "OK", ""), ("WARNING", "Warning", ""), ("ERROR", "Error", ""))
 
 
@@ -55,55 +54,47 @@ class CAUSTICS_PG_finding(bpy.types.PropertyGroup):
     reason: bpy.props.StringProperty(name="Reason")
 
 
+def _panel_property(row):
+    """The Blender property of a settings row (``settings_schema.Field.panel``)."""
+    panel = row.panel
+    update = _redraw if panel.get("redraw") else None if panel.get("update") is False else _preview_changed
+    options = {"name": panel["name"], "description": panel.get("description", row.help)}
+    if update is not None:
+        options["update"] = update
+    default = panel.get("default", row.default)
+    if row.kind == "bool":
+        return bpy.props.BoolProperty(default=default, **options)
+    if row.kind == "choice":
+        labels, notes = panel.get("labels", {}), panel.get("item_descriptions", {})
+        choices = panel.get("items", row.choices)
+        items = tuple((c, labels.get(c, c.capitalize()), notes.get(c, MODE_DESCRIPTIONS.get(c, ""))) for c in choices)
+        return bpy.props.EnumProperty(items=items, default=default if default in choices else choices[0], **options)
+    for key in ("soft_max", "precision", "subtype"):
+        if key in panel:
+            options[key] = panel[key]
+    low, high = panel.get("min", row.low), panel.get("max", row.high)
+    if low is not None:
+        options["min"] = low
+    if high is not None:
+        options["max"] = high
+    if row.kind == "float":
+        return bpy.props.FloatProperty(default=default, **options)
+    return bpy.props.IntProperty(default=default, **options)
+
+
+def _panel_annotations():
+    """{name: property} of every settings row the panel shows (each name once)."""
+    annotations = {}
+    for row in FIELDS:
+        if row.panel is not None and row.name not in annotations:
+            annotations[row.name] = _panel_property(row)
+    return annotations
+
+
 class CAUSTICS_PG_scene(bpy.types.PropertyGroup):
-    ior: bpy.props.FloatProperty(
-        name="Water IOR", default=1.333, min=1.0, max=3.0, precision=4, update=_preview_changed,
-        description="Index of refraction of the water (dimensionless; Auto-detect reads it from the "
-                    "water's Glass or Principled BSDF)")
-    light_scale: bpy.props.FloatProperty(
-        name="Light Scale", default=1.0, min=0.0, soft_max=10.0, precision=3, update=_preview_changed,
-        description="Multiplies the light's strength for the caustics, in the preview and the bake "
-                    "(1: the light's own W/m² or W)")
-    mode: bpy.props.EnumProperty(
-        name="Mode", items=MODE_ITEMS, default=MODES[0],
-        update=_redraw, description="How the beams' light is turned into irradiance on a surface")
-    ambient: bpy.props.FloatProperty(
-        name="Ambient K_a", default=0.0, min=0.0, soft_max=10.0, precision=3,
-        description="Ambient irradiance K_a in W/m² of the lighting model R·(K_a + E), for snapshots "
-                    "and renders (in the viewport, Blender's own shading plays this part)")
-    resolution: bpy.props.IntProperty(
-        name="Bake Resolution", default=512, min=8, max=16384, subtype="PIXEL",
-        description="Baked texture size in texels a side (square, per receiver)")
-    samples: bpy.props.IntProperty(
-        name="Samples", default=1, min=1, max=16,
-        description="With point sampling: average N×N points per baked texel (N² times the work)")
-    integration: bpy.props.EnumProperty(
-        name="Texels", default="EXACT",
-        items=(("EXACT", "Exact", "Each texel is the mean irradiance over its patch of surface, integrated "
-                                  "exactly (box filter; energy conserving, steady at foci)"),
-               ("POINTS", "Point Samples", "Each texel is the mean of N×N point samples")),
-        description="How a baked texel's value is computed")
-    normals: bpy.props.EnumProperty(
-        name="Water Normals", default="AUTO", update=_preview_changed,
-        items=(("AUTO", "Auto", "Custom split normals where the water has them, else the cubic fit"),
-               ("CUBIC", "Cubic Fit", "A least-squares cubic over each vertex's 2-ring: converges to the "
-                                      "smooth surface much faster than mesh normals"),
-               ("SPLIT", "Split Normals", "The mesh's custom split normals (what Cycles shades with)"),
-               ("MESH", "Mesh", "Blender's vertex normals (fastest)")),
-        description="The water's normals the light is refracted by")
-    refine: bpy.props.IntProperty(
-        name="Refine", default=1, min=1, max=8, update=_preview_changed,
-        description="Split every water triangle into K×K beams over its smooth (PN) patch (K² times the beams)")
-    refine_adaptive: bpy.props.BoolProperty(
-        name="Adaptive", default=False, update=_preview_changed,
-        description="Refine only where beams converge at the receivers' depths")
-    shadows: bpy.props.BoolProperty(
-        name="Shadows", default=True, update=_preview_changed,
-        description="Occluders above the water and objects under it cast shadows in the caustics")
-    shadow_tolerance: bpy.props.FloatProperty(
-        name="Shadow Culling S_min", default=0.65, min=0.0, max=1.0, subtype="FACTOR", update=_preview_changed,
-        description="Hierarchical shadow culling: drop the beams of water regions shadowed more than this "
-                    "fraction (1: never; the paper's default 0.65)")
+    """The Caustics panel: the rows of ``settings_schema.FIELDS`` with a ``panel`` entry, then what
+    only the panel has (the light pointer, the output folder, the preview's display settings)."""
+
     light: bpy.props.PointerProperty(
         name="Light", type=bpy.types.Object, update=_preview_changed,
         poll=lambda self, obj: obj.type == "LIGHT",
@@ -121,6 +112,9 @@ class CAUSTICS_PG_scene(bpy.types.PropertyGroup):
         description="Fraction of the viewport's resolution per side drawn while the view moves or the "
                     "timeline plays (receiver textures get 512 × this texels a side); full once it rests")
     findings: bpy.props.CollectionProperty(type=CAUSTICS_PG_finding)
+
+
+CAUSTICS_PG_scene.__annotations__.update(_panel_annotations())
 
 
 class CAUSTICS_PG_progress(bpy.types.PropertyGroup):
@@ -148,9 +142,3 @@ def unregister():
     del bpy.types.Scene.caustic_volumes
     del bpy.types.Object.caustic_volumes
     _unregister_classes()
-
-
-def object_role(obj):
-    """The object's caustic role, ``AUTO`` when the extension's property is absent."""
-    settings = getattr(obj, "caustic_volumes", None)
-    return settings.role if settings is not None else "AUTO"

@@ -89,7 +89,7 @@ def render(context, settings, log=print):
     result = draw_view(state, view, mode, settings.render_pass == "shaded", settings.ambient,
                        settings.culling, timed=True)
     if not fits_float32(result.image):
-        _refuse_overflow(state, view, settings, result)
+        _refuse_overflow(state, view, settings, result, mode)
     write_exr(settings.out, result.image)
     stages = ", ".join(f"{name} {seconds * 1000:.0f} ms" for name, seconds in result.timing.items())
     log(f"rendered {settings.camera} frame {settings.frame} ({width}×{height}, {result.drawn} of {len(state.beams)} "
@@ -99,15 +99,15 @@ def render(context, settings, log=print):
     return result
 
 
-def _refuse_overflow(state, view, settings, result):
+def _refuse_overflow(state, view, settings, result, mode):
     """Non-finite pixels: ``CausticInputError`` naming the light when the float64 CPU evaluation
     at those pixels' points exceeds float32 too (or the shaded K_a + E does), else a fault."""
     from .core.cpu_irradiance import irradiance_at_points
 
-    again = draw_view(state, view, settings.mode, settings.render_pass == "shaded", settings.ambient,
+    again = draw_view(state, view, mode, settings.render_pass == "shaded", settings.ambient,
                       settings.culling, keep_gbuffer=True)
     bad = result.covered & ~np.isfinite(result.image).all(axis=2)
-    values = irradiance_at_points(state.beams, again.positions[bad], again.normals[bad], settings.mode)
+    values = irradiance_at_points(state.beams, again.positions[bad], again.normals[bad], mode)
     check_float32_range(values + settings.ambient, getattr(state.scene, "light_name", ""),
                         float(state.scene.light.strength), f"seen by {settings.camera} at frame {settings.frame}")
     raise FloatingPointError(f"non-finite pixels in the render of frame {settings.frame}")

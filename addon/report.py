@@ -39,10 +39,11 @@ from .core.errors import CausticInputError
 from .core.frame_state import water_normals
 from .core.image_io import write_png, write_text_atomic
 from .core.loglog_plot import draw_loglog
-from .core.photon_mesh import SURFACES, MeshPhotonTracer, converge
+from .core.photon_mesh import MeshPhotonTracer, converge
 from .core.plain_json import plain
 from .core.uv_raster import rasterize_uv
-from .settings import MAX_TEXTURE_SIZE, SceneSettings, check_scene_settings, check_writable
+from .settings import check_writable
+from .settings_schema import ADAPTIVE_REFINE_K, check_fields, settings_class
 
 SHARES = {"reference": 0.45, "sweep": 0.3, "cycles": 0.25}
 RESOLVED = 2.0  # a point's error within this factor of the reference's noise is at the noise floor
@@ -50,47 +51,30 @@ PREVIEW_ERROR = 0.10  # preview: the fastest setting within this rel-L1 through 
 FINAL_SLACK = 1.10  # final: the fastest setting within this factor of the least error at the texels
 GPU_GUESS = 10.0  # first guess of a GPU point's cost over the CPU's (a software GPU is that much slower)
 MIN_PHOTONS, MAX_PHOTONS = 20_000, 4_000_000  # per reference run
-CYCLES_CHOICES = ("auto", "mnee", "path", "both", "none")
 LIGHTSHEET = {"seconds": 11.0, "rel_l1": 0.049,
               "note": "Lightsheet (CPU tracing add-on): 11 s per animated frame at 4.9% rel-L1, 200² wave scene, "
                       "2-core machine (its published figure; another scene and machine)"}
 OUTPUTS = ("report.csv", "report.json", "report.md", "error_vs_time.png")
 
 
-@dataclass(kw_only=True)
-class ReportSettings(SceneSettings):
+ReportSettings = settings_class(
+    "ReportSettings", "report",
     """What to report on: one ``frame`` (None: the scene's current frame) at ``resolution`` texels a
     side, within ``budget`` seconds, into ``out_dir``; ``noise``: the reference's target noise
     (rel-L1 at the texels); ``backend``: auto/gpu (CPU points, plus GPU points where the GPU draws)
     or cpu; ``cycles``: which Cycles methods (auto: MNEE where it can run, else path tracing);
     reference_surface: the water the reference traces (``core.photon_mesh``: ``flat`` triangles with
-    interpolated normals, as Blender renders the mesh, or the ``smooth`` PN surface through them)."""
-
-    out_dir: str
-    frame: int = None
-    resolution: int = 128
-    budget: float = 600.0
-    noise: float = 0.01
-    backend: str = "auto"
-    cycles: str = "auto"
-    reference_surface: str = "flat"
+    interpolated normals, as Blender renders the mesh, or the ``smooth`` PN surface through them).
+    The rows of ``settings_schema.FIELDS`` that ``report`` takes.""")
 
 
 def check_report(settings):
     """Raise ``CausticInputError`` for report settings that cannot work."""
-    check_scene_settings(settings)
-    if not (isinstance(settings.resolution, int) and 4 <= settings.resolution <= MAX_TEXTURE_SIZE):
-        raise CausticInputError(f"resolution must be 4–{MAX_TEXTURE_SIZE} texels, got {settings.resolution}")
+    check_fields(settings, skip=("budget", "noise"))
     if not (np.isfinite(settings.budget) and settings.budget > 0.0):
         raise CausticInputError(f"budget must be a positive number of seconds, got {settings.budget}")
     if not (np.isfinite(settings.noise) and 0.0 < settings.noise < 1.0):
         raise CausticInputError(f"the reference's noise target must be between 0 and 1, got {settings.noise}")
-    if settings.backend not in ("auto", "cpu", "gpu"):
-        raise CausticInputError(f"backend must be auto, cpu or gpu, got {settings.backend!r}")
-    if settings.reference_surface not in SURFACES:
-        raise CausticInputError(f"reference surface must be flat or smooth, got {settings.reference_surface!r}")
-    if settings.cycles not in CYCLES_CHOICES:
-        raise CausticInputError(f"cycles must be one of {', '.join(CYCLES_CHOICES)}, got {settings.cycles!r}")
     check_writable(settings.out_dir)
 
 
@@ -119,8 +103,8 @@ def sweep_points(gpu):
     points.append(SweepPoint("exact, CPU, no shadow culling", "S_min 1", {"refine": 1, "shadow_tolerance": 1.0},
                              exact, 1.0))
     points.append(SweepPoint("exact, CPU", "refine 2", {"refine": 2}, exact, 4.0))
-    points.append(SweepPoint("exact, CPU, adaptive refine", "refine auto (3)", {"refine": 3, "refine_adaptive": True},
-                             exact, 3.0))
+    points.append(SweepPoint("exact, CPU, adaptive refine", f"refine auto ({ADAPTIVE_REFINE_K})",
+                             {"refine": ADAPTIVE_REFINE_K, "refine_adaptive": True}, exact, 3.0))
     if gpu:
         gpu_exact = {**exact, "backend": "gpu"}
         points.append(SweepPoint("exact, GPU", "refine 1", {"refine": 1}, gpu_exact, 1.0))
@@ -192,7 +176,7 @@ def report(context, settings, log=print):
     with frame_restored(scene):
         scene.frame_set(frame)
         started = time.perf_counter()
-        data = read_frame(context.evaluated_depsgraph_get(), scene_setup, occluders=settings.shadows)
+        data = read_frame(context.evaluated_depsgraph_get(), scene_setup)
         read_seconds = time.perf_counter() - started
         result.warnings += [w for w in data.warnings if w not in result.warnings]
         masks = receiver_masks(data, settings.resolution)
@@ -552,7 +536,8 @@ def write_plot(path, result, use_matplotlib=True):
     for label, xs, ys, names in series:  # each curve in the order of its setting
         axes.loglog(xs, ys, marker="o", label=label)
         for x, y, name in zip(xs, ys, names):
-            short = name.replace(" samples", "").replace("refine auto (3)", "auto").replace("refine ", "K")
+            short = (name.replace(" samples", "").replace(f"refine auto ({ADAPTIVE_REFINE_K})", "auto")
+                     .replace("refine ", "K"))
             axes.annotate(short, (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6, alpha=0.8)
     for label, y in floors:
         axes.axhline(y, color="grey", linestyle="--", label=label)

@@ -4,6 +4,7 @@ Everything leaves here as numpy arrays in water space (``core.scene_data.SceneDa
 checked, with errors that name the object and the problem.
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,7 +14,6 @@ from .core.lights import Light
 from .core.mesh import require_finite, triangle_area_vectors
 from .core.scene_data import OccluderMesh, ReceiverMesh, SceneData, WaterMesh
 from .core.water_space import WaterSpace
-from .props import object_role
 
 LIGHT_KINDS = ("SUN", "POINT", "SPOT")
 # m: every point of the water and the receivers lies within this of the water's centre
@@ -21,12 +21,36 @@ LIGHT_KINDS = ("SUN", "POINT", "SPOT")
 MAX_DISTANCE = 1e6
 
 
+OK, WARNING, ERROR = "OK", "WARNING", "ERROR"
+IOR_NODES = ("BSDF_PRINCIPLED", "BSDF_GLASS", "BSDF_REFRACTION")
+TRANSMISSIVE = 0.5  # a Principled BSDF with at least this Transmission Weight makes its object water
+
+
+def object_role(obj):
+    """The object's Caustic Role, ``AUTO`` when the extension's property is absent."""
+    settings = getattr(obj, "caustic_volumes", None)
+    return settings.role if settings is not None else "AUTO"
+
+
+@dataclass
+class Finding:
+    """Why an object plays its part (or what is wrong): ``role`` (Water, Light, Receiver, Occluder,
+    Scene), the object's name ('' for none), ``level`` (OK, WARNING, ERROR) and a one-line ``reason``."""
+
+    role: str
+    name: str
+    level: str
+    reason: str
+
+
 @dataclass
 class Roles:
-    """Which Blender objects play which part; ``warnings`` says what auto-detection skipped.
+    """Which Blender objects play which part, and why (``findings``, one per object considered).
 
-    occluders: the other meshes that may cast shadows (Caustic Role *Occluder*, or any other
-    renderable mesh not set to *Ignore*: above the water, piercing it or under it).
+    occluders: the other meshes that cast shadows (Caustic Role *Occluder*, or any other renderable
+    mesh not set to *Ignore*: above the water, piercing it, or under it without a UV map);
+    projected: receivers without UVs, lit by the projector map; ior: the water material's IOR
+    (None where it has none); warnings: what auto-detection skipped or doubts.
     """
 
     water: object
@@ -34,36 +58,72 @@ class Roles:
     light: object
     warnings: list = field(default_factory=list)
     occluders: list = field(default_factory=list)
-    projected: list = field(default_factory=list)  # receivers without UVs, lit by the projector map
+    projected: list = field(default_factory=list)
+    ior: float = None
+    findings: list = field(default_factory=list)
+
+
+@dataclass
+class RolePick:
+    """What ``pick_roles`` found: every ``finding``, the ``roles`` (None when an ``error`` stops it)
+    and the first ``error`` (a ``CausticInputError``), if any."""
+
+    findings: list
+    roles: Roles = None
+    error: CausticInputError = None
 
 
 def resolve_roles(scene, water=None, receivers=None, light=None, projector=False):
-    """Find the water, receivers and light of ``scene``.
+    """The ``Roles`` of ``scene`` (``pick_roles``); raises its first error."""
+    pick = pick_roles(scene, water, receivers, light, projector)
+    if pick.error is not None:
+        raise pick.error
+    return pick.roles
 
-    Explicit names win; then the objects' Caustic Role; then auto-detection: the
-    water is the one mesh whose name contains "water"; the light is the scene's
-    light setting or its only sun/point/spot light; receivers are the other
-    renderable meshes that reach below the water's highest point, and have UVs;
-    occluders are the renderable meshes left (not set to Ignore). With ``projector``, the
-    receivers without a UV map are not skipped but ``projected`` (lit through the projector map).
+
+def pick_roles(scene, water=None, receivers=None, light=None, projector=False):
+    """Find the water, light, receivers and occluders of ``scene``, each with its reason.
+
+    Explicit names win; then the objects' Caustic Role; then auto-detection among the objects the
+    view layer renders: the water is the mesh with a refracting material (Glass or Refraction BSDF,
+    or a Principled BSDF with Transmission Weight ≥ 0.5), else the one whose name contains "water";
+    the light is the panel's Light or the scene's only sun/point/spot light; receivers are the other
+    meshes with a UV map that reach below the water's highest point; occluders the meshes left (not
+    set to Ignore). With ``projector``, meshes without a UV map below the water are ``projected``
+    (lit through the projector map) instead of occluders. Every problem is listed in the findings
+    (what Auto-detect shows); ``error`` is the first one that stops a command.
     """
     layer, rendered = _rendered_objects(scene)
     objects = [obj for obj in scene.objects if obj.name in rendered]
-    water_obj = _pick_water(scene, objects, water)
-    light_obj = _pick_light(scene, objects, light)
-    receiver_objs, warnings = _pick_receivers(scene, objects, water_obj, receivers, projector)
+    findings, errors = [], []
+
+    def attempt(role, pick, *args):
+        try:
+            return pick(*args)
+        except CausticInputError as error:
+            findings.append(Finding(role, error.object_name or "", ERROR, error.message))
+            errors.append(error)
+            return None
+
+    found = attempt("Water", _pick_water, scene, objects, water, findings)
+    water_obj, ior = found if found is not None else (None, None)
+    light_obj = attempt("Light", _pick_light, scene, objects, light, water_obj, findings)
+    meshes = None if water_obj is None else attempt("Receiver", _pick_meshes, scene, objects, water_obj, receivers,
+                                                    projector, findings)
+    if errors:
+        return RolePick(findings, None, errors[0])
+    receiver_objs, occluders, projected, warnings = meshes
     for obj, what in [(water_obj, "the water"), (light_obj, "the light"), *((o, "a receiver") for o in receiver_objs)]:
         if obj.name not in layer:
-            raise CausticInputError(f"{what} is not in view layer '{_view_layer(scene).name}' (its collection is "
-                                    "excluded), so Blender does not evaluate it: include it or pick another", obj.name)
+            error = CausticInputError(f"{what} is not in view layer '{_view_layer(scene).name}' (its collection is "
+                                      "excluded), so Blender does not evaluate it: include it or pick another",
+                                      obj.name)
+            findings.append(Finding("Scene", obj.name, ERROR, str(error)))
+            return RolePick(findings, None, error)
         if obj.name not in rendered:
             warnings.append(f"{obj.name}: used as {what} although it is disabled for rendering")
-    projected = [o for o in receiver_objs if not o.data.uv_layers] if projector else []
-    receiver_objs = [o for o in receiver_objs if o not in projected]
-    taken = {water_obj.name, *(o.name for o in receiver_objs)}
-    occluders = [o for o in objects if o.type == "MESH" and o.name not in taken
-                 and object_role(o) in ("AUTO", "OCCLUDER")]
-    return Roles(water_obj, receiver_objs, light_obj, warnings, occluders, projected)
+    roles = Roles(water_obj, receiver_objs, light_obj, warnings, occluders, projected, ior, findings)
+    return RolePick(findings, roles)
 
 
 def _view_layer(scene):
@@ -109,29 +169,90 @@ def _the_one(candidates, what, hint):
     return candidates[0]
 
 
-def _pick_water(scene, objects, name):
+def _material_nodes(obj):
+    """The shader nodes of the object's active material (empty without one)."""
+    import bpy
+
+    material = getattr(obj, "active_material", None)
+    tree = getattr(material, "node_tree", None) if material is not None else None
+    if tree is None or (bpy.app.version < (5, 0, 0) and not material.use_nodes):  # Blender 5: always nodes
+        return material, None, ()
+    return material, tree, tree.nodes
+
+
+def refracting_node(obj):
+    """The node that makes the object's active material refract (Glass or Refraction BSDF, or a
+    Principled BSDF with Transmission Weight ≥ ``TRANSMISSIVE``), else None."""
+    _material, _tree, nodes = _material_nodes(obj)
+    for node in nodes:
+        if node.type in ("BSDF_GLASS", "BSDF_REFRACTION"):
+            return node
+        if node.type == "BSDF_PRINCIPLED":
+            weight = node.inputs.get("Transmission Weight") or node.inputs.get("Transmission")
+            if weight is not None and (weight.is_linked or float(weight.default_value) >= TRANSMISSIVE):
+                return node
+    return None
+
+
+def material_ior(obj):
+    """The IOR of the object's active material: the unlinked ``IOR`` input of the Principled, Glass
+    or Refraction BSDF plugged into its active Material Output, else of the first such BSDF, else None."""
+    _material, _tree, nodes = _material_nodes(obj)
+    candidates = [n for n in nodes if n.type in IOR_NODES]
+    for output in (n for n in nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output):
+        surface = output.inputs.get("Surface")
+        links = surface.links if surface is not None else ()
+        if links and links[0].from_node.type in IOR_NODES:
+            candidates.insert(0, links[0].from_node)
+    for node in candidates:
+        socket = node.inputs.get("IOR")
+        if socket is not None and not socket.is_linked:
+            return float(socket.default_value)
+    return None
+
+
+def _pick_water(scene, objects, name, findings):
+    """(the water object, its material's IOR or None)."""
     if name:
-        obj = _named(scene, name, "the water")
+        obj, how = _named(scene, name, "the water"), "given by name"
     else:
+        meshes = [o for o in objects if o.type == "MESH"]
         tagged = [o for o in objects if object_role(o) == "WATER"]
-        if not tagged:
-            tagged = [o for o in objects if o.type == "MESH" and "water" in o.name.lower()
-                      and object_role(o) == "AUTO"]
-        if not tagged:
-            raise CausticInputError(
-                "no water found: set an object's Caustic Role to Water, name a mesh 'Water', or pass --water")
-        obj = _the_one(tagged, "water candidates", "--water or a Caustic Role")
+        auto = [o for o in meshes if object_role(o) == "AUTO"]
+        refracting = [o for o in auto if refracting_node(o) is not None]
+        named = [o for o in auto if "water" in o.name.lower()]
+        if tagged:
+            obj, how = _the_one(tagged, "water candidates (Caustic Role Water)", "--water or one Caustic Role"), \
+                "its Caustic Role is Water"
+        elif refracting:
+            both = [o for o in refracting if o in named]
+            obj = _the_one(both if len(refracting) > 1 and both else refracting,
+                           "water candidates (refracting materials)", "--water or a Caustic Role")
+            node = refracting_node(obj)
+            how = f"its material '{obj.active_material.name}' refracts ({node.name})"
+        elif named:
+            obj, how = _the_one(named, "water candidates", "--water or a Caustic Role"), "named like water"
+        else:
+            raise CausticInputError("no water found: give the water a Glass (or transmissive Principled, or "
+                                    "Refraction) material, set its Caustic Role to Water, name it 'Water', or "
+                                    "pass --water")
     if obj.type != "MESH":
         raise CausticInputError(f"the water must be a mesh, not {obj.type.lower()}", obj.name)
-    return obj
+    ior = material_ior(obj)
+    if ior is not None and not (math.isfinite(ior) and ior >= 1.0):
+        findings.append(Finding("Water", obj.name, WARNING, f"its material's IOR {ior:.3f} is below 1: not used"))
+        ior = None
+    note = f", IOR {ior:.3f} from its material" if ior is not None else ", no material IOR: the IOR setting is used"
+    findings.append(Finding("Water", obj.name, OK, f"water surface ({how}), {len(obj.data.polygons)} faces{note}"))
+    return obj, ior
 
 
-def _pick_light(scene, objects, name):
+def _pick_light(scene, objects, name, water, findings):
     setting = getattr(getattr(scene, "caustic_volumes", None), "light", None)
     if name:
-        obj = _named(scene, name, "the light")
+        obj, how = _named(scene, name, "the light"), "given by name"
     elif setting is not None:
-        obj = setting
+        obj, how = setting, "the Light setting"
         if scene.objects.get(obj.name) != obj:
             raise CausticInputError(f"the Caustics panel's light is not in scene '{scene.name}'", obj.name)
     else:
@@ -143,44 +264,88 @@ def _pick_light(scene, objects, name):
                                         ", ".join(others))
             raise CausticInputError("no light: add a sun, point or spot light, "
                                     "or pick one with --light or the Caustics panel")
-        obj = _the_one(lights, "lights", "--light")
+        obj, how = _the_one(lights, "lights", "--light or the panel's Light setting"), \
+            "the scene's only sun, point or spot light"
     if obj.type != "LIGHT":
         raise CausticInputError(f"the light must be a light object, not {obj.type.lower()}", obj.name)
     if obj.data.type not in LIGHT_KINDS:
         raise CausticInputError(f"{obj.data.type.lower()} lights are not supported; use a sun, point or spot", obj.name)
+    data = obj.data
+    if data.type == "SUN":
+        shine = -(obj.matrix_world.to_3x3() @ _vec((0.0, 0.0, 1.0))).normalized()
+        if shine.z >= 0.0:
+            findings.append(Finding("Light", obj.name, WARNING,
+                                    "the sun is at or below the horizon (it shines upward): no light enters the water"))
+        else:
+            angle = math.degrees(math.acos(min(1.0, -shine.z)))
+            findings.append(Finding("Light", obj.name, OK, f"sun, {data.energy:g} W/m², {angle:.0f}° from vertical "
+                                                           f"({how})"))
+    elif water is not None and obj.matrix_world.translation.z <= _z_range(water)[1]:
+        findings.append(Finding("Light", obj.name, WARNING, "the lamp is below the water's highest point"))
+    else:
+        findings.append(Finding("Light", obj.name, OK, f"{data.type.lower()} light, {data.energy:g} W ({how})"))
     return obj
 
 
-def _pick_receivers(scene, objects, water_obj, names, projector=False):
+def _z_range(obj):
+    """(lowest, highest) world height of the object's bounding box, m."""
+    heights = [(obj.matrix_world @ _vec(c))[2] for c in obj.bound_box]
+    return min(heights), max(heights)
+
+
+def _pick_meshes(scene, objects, water, names, projector, findings):
+    """(receivers, occluders, projected, warnings) among the meshes other than the water."""
     warnings = []
-    if names:
-        chosen = [_named(scene, n, "a receiver") for n in names]
-    else:
-        chosen = [o for o in objects if object_role(o) == "RECEIVER"]
-    explicit = bool(chosen)
-    if not explicit:
-        water_top = max((water_obj.matrix_world @ _vec(c))[2] for c in water_obj.bound_box)
-        for obj in objects:
-            if obj is water_obj or obj.type != "MESH" or object_role(obj) != "AUTO":
-                continue
-            lowest = min((obj.matrix_world @ _vec(c))[2] for c in obj.bound_box)
-            if lowest >= water_top:
-                continue  # above the water: an occluder, not a receiver
-            if not obj.data.uv_layers and not projector:
-                warnings.append(f"{obj.name}: skipped, it has no UV map to bake into (--projector lights it)")
-                continue
-            chosen.append(obj)
-        if not chosen:
-            raise CausticInputError("no receivers: no mesh with UVs below the water; pass --receivers")
-    for obj in chosen:
-        if obj is water_obj:
+    explicit = [_named(scene, n, "a receiver") for n in names] if names else []
+    for obj in explicit:
+        if obj is water:
             raise CausticInputError("the water cannot also be a receiver", obj.name)
         if obj.type != "MESH":
             raise CausticInputError(f"a receiver must be a mesh, not {obj.type.lower()}", obj.name)
-        if explicit and len(obj.data.polygons) and not obj.data.uv_layers and not projector:  # no faces: later
-            raise CausticInputError("receiver has no UV map to bake into (add one: UV > Unwrap, "
-                                    "or bake with --projector)", obj.name)
-    return chosen, warnings
+    tagged = explicit or [o for o in objects if o.type == "MESH" and object_role(o) == "RECEIVER"]
+    water_top = _z_range(water)[1]
+    receivers, occluders, projected = [], [], []
+
+    def occlude(obj, why):
+        occluders.append(obj)
+        findings.append(Finding("Occluder", obj.name, OK, f"occluder ({why}): casts shadows, receives no bake"))
+
+    def receive(obj, why):
+        if obj.data.uv_layers or (obj in tagged and not obj.data.polygons):  # no faces: the reader says so
+            receivers.append(obj)
+            findings.append(Finding("Receiver", obj.name, OK, f"receiver ({why})"))
+        elif projector:
+            projected.append(obj)
+            findings.append(Finding("Receiver", obj.name, OK, f"receiver without UVs ({why}): lit through the "
+                                                              "projector map"))
+        elif obj in tagged and len(obj.data.polygons):
+            raise CausticInputError("receiver has no UV map to bake into (add one: UV > Unwrap, or bake with "
+                                    "--projector)", obj.name)
+        else:
+            occlude(obj, "no UV map to bake into")
+            warnings.append(f"{obj.name}: not a receiver, it has no UV map to bake into (--projector lights it); "
+                            "it casts shadows")
+
+    for obj in [*explicit, *(o for o in objects if o not in explicit)]:
+        if obj is water or obj.type != "MESH":
+            continue
+        role = object_role(obj)
+        if obj in tagged:
+            receive(obj, "given by name" if explicit else "Caustic Role set")
+        elif role in ("IGNORE", "WATER", "RECEIVER"):
+            continue
+        elif role == "OCCLUDER":
+            occlude(obj, "Caustic Role set")
+        elif _z_range(obj)[0] >= water_top:
+            occlude(obj, "above the water")
+        elif tagged:
+            occlude(obj, "other objects are the receivers")
+        else:
+            receive(obj, "reaches below the water")
+    if not receivers and not projected:
+        hint = "" if projector else " (meshes without UVs: bake with --projector)"
+        raise CausticInputError(f"no receivers: no mesh with a UV map below the water; pass --receivers{hint}")
+    return receivers, occluders, projected, warnings
 
 
 def scene_ior(scene):
@@ -205,8 +370,6 @@ def _vec(corner):
 def read_scene(depsgraph, roles, ior, occluders=False):
     """Evaluate the roles' objects at the depsgraph's frame into a ``SceneData``;
     ``occluders``: also read the occluders' meshes (only what shadows need)."""
-    if not np.isfinite(ior) or ior < 1.0:
-        raise CausticInputError(f"water IOR must be a finite number ≥ 1, got {ior}")
     water_world, water_tris, water_normals_world, corners_world = _read_water(depsgraph, roles.water)
     space = WaterSpace.from_water(water_world, triangle_area_vectors(water_world, water_tris))
     corners = None if corners_world is None else _unit(space.vectors_to_local(corners_world))

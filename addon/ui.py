@@ -86,7 +86,7 @@ class CAUSTICS_PT_bake(_Caustics, bpy.types.Panel):
 
     def draw(self, context):
         props = context.scene.caustic_volumes
-        texels = ("resolution", "integration") + (("samples",) if props.integration == "POINTS" else ())
+        texels = ("resolution", "integration") + (("samples",) if props.integration == "points" else ())
         layout = _columns(self.layout, props, texels, ("output_dir",))
         progress = context.window_manager.caustic_volumes_bake
         if progress.running:

@@ -173,7 +173,7 @@ class PreviewRenderer:
         try:
             scene_setup = pipeline.setup(scene, scene_settings_from_scene(scene, **(PLAYBACK if playing else {})))
             self._watch(scene, scene_setup.roles)
-            state = pipeline.prepare(depsgraph, scene_setup, scene.frame_current, previous, occluders=True)
+            state = pipeline.prepare(depsgraph, scene_setup, scene.frame_current, previous)
         except CausticInputError as error:
             self.status = str(error)
             return None

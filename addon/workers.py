@@ -19,7 +19,9 @@ import numpy as np
 
 from . import bake_records
 from .core.errors import CausticInputError
-from .settings import check_bake, frame_spec
+from .core.frame_spec import frame_spec
+from .settings import check_bake
+from .settings_schema import to_argv
 
 WORKER_DIR = os.path.join(".caustic_volumes", "workers")
 EXIT_FAILED_FRAMES, EXIT_INTERRUPTED = 3, 130
@@ -47,34 +49,10 @@ def split_frames(frames, workers):
 
 
 def worker_arguments(settings, blend, frames):
-    """The bake command line of one worker baking ``frames`` of ``blend``."""
-    args = ["-b", "--command", "caustic_volumes", "bake", blend, "--frames", frame_spec(frames),
-            "--out", settings.out_dir, "--resolution", str(settings.resolution), "--samples", str(settings.samples),
-            "--backend", settings.backend, "--mode", settings.mode, "--integration", settings.integration,
-            "--normals", settings.normals, "--refine", "auto" if settings.refine_adaptive else str(settings.refine),
-            "--light-scale", repr(float(settings.light_scale)),
-            "--shadow-tolerance", repr(float(settings.shadow_tolerance)), "--chunk-report"]
-    if settings.force:
-        args += ["--force", ",".join(settings.force)]
-    if settings.explain:
-        args.append("--explain")
-    for flag in ("half", "png16", "projector"):
-        if getattr(settings, flag):
-            args.append(f"--{flag}")
-    if not settings.shadows:
-        args.append("--no-shadows")
-    for flag, value in (("--water", settings.water), ("--light", settings.light),
-                        ("--receivers", ",".join(settings.receivers) if settings.receivers else None),
-                        ("--ior", None if settings.ior is None else repr(float(settings.ior)))):
-        if value:
-            args += [flag, value]
-    if not settings.previews:
-        args.append("--no-previews")
-    if settings.resume:
-        args.append("--resume")
-    if not settings.keep_going:
-        args.append("--stop-on-error")
-    return args
+    """The bake command line of one worker baking ``frames`` of ``blend``: ``settings`` as flags
+    (``settings_schema.to_argv``), so parsing them gives the same settings back."""
+    return ["-b", "--command", "caustic_volumes", "bake", blend, "--frames", frame_spec(frames),
+            *to_argv(settings, skip=("frames",)), "--chunk-report"]
 
 
 def bake_in_workers(context, settings, log=print, progress=None):

@@ -120,7 +120,7 @@ def bench_shadows(grids=(120, 160, 200), width=1024, height=768, repeats=5, out=
         depsgraph = bpy.context.evaluated_depsgraph_get()
         settings = {name: SceneSettings(ior=1.333, **kw) for name, kw in
                     (("off", {"shadows": False}), ("nocull", {"shadow_tolerance": 1.0}), ("cull", {}))}
-        data = read_frame(depsgraph, setup(scene, settings["cull"]), occluders=True)
+        data = read_frame(depsgraph, setup(scene, settings["cull"]))
         states, times = {}, {}
         for name, s in settings.items():
             states[name], times[name] = pass_times(data, FrameOptions.from_settings(s), repeats)
@@ -138,7 +138,7 @@ def bench_shadows(grids=(120, 160, 200), width=1024, height=768, repeats=5, out=
         bpy.data.objects.remove(scene.objects["DivingBoard"])  # no occluder left
         bare_settings = {name: SceneSettings(ior=1.333, **kw) for name, kw in
                          (("nocull", {"shadow_tolerance": 1.0}), ("cull", {}))}
-        bare_data = read_frame(depsgraph, setup(scene, bare_settings["cull"]), occluders=True)
+        bare_data = read_frame(depsgraph, setup(scene, bare_settings["cull"]))
         bare = {name: pass_times(bare_data, FrameOptions.from_settings(s), repeats)
                 for name, s in bare_settings.items()}
         view = water_space_view(data.space, camera_view(camera.evaluated_get(depsgraph), depsgraph, width, height))

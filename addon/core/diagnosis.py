@@ -94,7 +94,7 @@ def no_light_reason(data):
     return None
 
 
-def unlit_receiver(data, beams, receiver, samples, resolution, integration="points"):
+def unlit_receiver(data, beams, receiver, samples, resolution, integration):
     """Why ``receiver`` (a ``ReceiverMesh`` of ``data``) baked to all zero at ``samples``
     surface points (or texels with surface, ``integration`` exact; None: not rasterised) of a
     ``resolution``² image: one warning naming it."""

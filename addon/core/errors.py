@@ -10,3 +10,4 @@ class CausticInputError(ValueError):
     def __init__(self, message, object_name=None):
         super().__init__(f"{object_name}: {message}" if object_name else message)
         self.object_name = object_name
+        self.message = message  # without the object's name

@@ -36,7 +36,7 @@ def parse_force(text):
     return frozenset(names)
 
 
-def choose_mode(requested, beams, receivers, integration="points", force=frozenset()):
+def choose_mode(requested, beams, receivers, integration, force=frozenset()):
     """(mode, reason) for a frame: ``requested`` vector or intensity as given; ``auto`` picks
     intensity where it equals vector within ``MODE_TOLERANCE``.
 

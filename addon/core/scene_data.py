@@ -60,6 +60,7 @@ class SceneData:
     occluders: list = field(default_factory=list)
     projected: list = field(default_factory=list)  # OccluderMesh of receivers lit by the projector map
     light_name: str = ""  # the light's Blender object name, for messages
+    projection: object = None  # ``projector.Projection`` of the projector map's plane, when receivers are projected
 
     def light_flat_direction(self):
         """(3,) the light's refracted direction through flat water (``beams.flat_refraction``)."""
