@@ -35,6 +35,7 @@ from .pipeline import UVImage, draw_uv, frame_restored, prepare, read_frame, set
 from .scene import blend_filepath
 from .settings import REPORT_FILE, BakeSettings, check_bake, receiver_folders
 from .settings_schema import pixel_fields
+from .test_hooks import pause_at
 
 __all__ = ("BakeInterrupted", "BakeJob", "BakeReport", "BakeSettings", "bake", "bake_frame")
 
@@ -191,6 +192,7 @@ class BakeJob:
             self._save()
             if self.progress is not None:
                 self.progress(self._done, self.total, record)
+            pause_at("after", frame)
         except KeyboardInterrupt:  # between frames: this one is whole (its record is written)
             self._interrupted(None, [])
         return bool(self._todo)
@@ -409,6 +411,7 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         path = os.path.join(folder, f"{frame:04d}.exr")
         clipped = write_exr(path, image, half=settings.half)
         written.append(path)
+        pause_at("inside", frame)
         entry = {"exr": path, "samples": baked.samples, "max_irradiance": float(image.max(initial=0.0))}
         if clipped:
             entry["half_clipped"] = clipped

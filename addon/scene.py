@@ -207,7 +207,7 @@ def material_ior(obj):
     for node in candidates:
         socket = node.inputs.get("IOR")
         if socket is not None and not socket.is_linked:
-            return float(socket.default_value)
+            return float(str(np.float32(socket.default_value)))  # float32 in Blender: 1.333, not 1.33299994
     return None
 
 
@@ -351,7 +351,7 @@ def _pick_meshes(scene, objects, water, names, projector, findings):
 def scene_ior(scene):
     """The scene's water IOR setting (1.333 without the extension's properties)."""
     settings = getattr(scene, "caustic_volumes", None)
-    return float(settings.ior) if settings is not None else 1.333
+    return float(str(np.float32(settings.ior))) if settings is not None else 1.333
 
 
 def blend_filepath():

@@ -10,6 +10,8 @@ anything that cannot work; the operators build settings from the scene's propert
 import os
 import unicodedata
 
+import numpy as np
+
 from .core.errors import CausticInputError
 from .core.frame_spec import FRAME_LIMIT, check_frames, frame_spec, is_frame_spec, parse_frame_spec
 from .settings_schema import (
@@ -184,15 +186,23 @@ def check_writable(folder):
 
 
 def panel_values(props, command="scene"):
-    """{name: value} of ``command``'s rows that the Caustics panel (``scene.caustic_volumes``) sets."""
+    """{name: value} of ``command``'s rows that the Caustics panel (``scene.caustic_volumes``) sets
+    (rows whose panel entry says ``passed: False`` are read where they apply, e.g. the IOR setting
+    by ``pipeline.setup`` when the water's material has none)."""
     from .settings_schema import fields_of
 
     values = {}
     for row in fields_of(command):
-        if row.panel is not None:
+        if row.panel is not None and row.panel.get("passed", True):
             value = getattr(props, row.name)
-            values[row.name] = float(value) if row.kind == "float" else value
+            values[row.name] = _shortest_float32(value) if row.kind == "float" else value
     return values
+
+
+def _shortest_float32(value):
+    """A panel's float (Blender stores float32) as the shortest decimal that is that float32, so
+    0.8 set in the panel is the 0.8 of ``--shadow-tolerance 0.8`` (same fingerprint, same pixels)."""
+    return float(str(np.float32(value)))
 
 
 def scene_options_from_props(props):

@@ -95,9 +95,9 @@ FIELDS = (
        metavar="NAME", allow_none=True, stage="roles"),
     _f("ior", "float", None, "the water's index of refraction (default: its material's IOR, else the panel's "
        "Water IOR)", label="water IOR", low=1.0, allow_none=True, stage="roles",
-       panel={"name": "Water IOR", "default": 1.333, "min": 1.0, "max": 3.0, "precision": 4,
-              "description": "Index of refraction of the water (dimensionless; Auto-detect reads it from the "
-                             "water's Glass or Principled BSDF)"}),
+       panel={"name": "Water IOR", "default": 1.333, "min": 1.0, "max": 3.0, "precision": 4, "passed": False,
+              "description": "Index of refraction of the water (dimensionless), used where the water's material "
+                             "(Glass, Refraction or Principled BSDF) has no IOR of its own"}),
     # The frame build.
     _f("mode", "choice", "auto", "vector (exact on walls), intensity (flat-water cosine), auto (intensity where it "
        "equals vector within 0.1%%, per frame; see --explain)", choices=("auto", *MODES), pixels=True, stage="draw",

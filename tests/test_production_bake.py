@@ -98,55 +98,66 @@ def test_a_changed_scene_invalidates_the_frames_it_affects(pool, tmp_path):
     assert result.returncode == 0 and json.loads((out / "bake.json").read_text())["reused"] == []
 
 
-def _start(pool, out, *extra):
-    env = dict(os.environ)
-    return subprocess.Popen([BLENDER, "--command", "caustic_volumes", "bake", str(pool), "--frames", "1-6",
-                             "--out", str(out), *OPTIONS, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, cwd=str(REPO_ROOT))
-
-
-def _wait_for_record(out, frames=1, timeout=300):
-    records = out / ".caustic_volumes" / "frames"
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if records.is_dir() and len(list(records.glob("*.json"))) >= frames:
-            return
+def _start_paused(pool, out, where, frame, tmp_path):
+    """A bake of frames 1–6 that stops at a known point (``addon.test_hooks``: ``where`` at
+    ``frame``) and waits there; returns the process once it is waiting (its marker file exists)."""
+    marker = tmp_path / "paused"
+    env = {**os.environ, "CAUSTIC_VOLUMES_TEST_PAUSE": f"{where}:{frame}:{marker}"}
+    process = subprocess.Popen([BLENDER, "--command", "caustic_volumes", "bake", str(pool), "--frames", "1-6",
+                                "--out", str(out), *OPTIONS], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env=env, cwd=str(REPO_ROOT))
+    while not marker.exists():  # the bake blocks at the pause, however busy the machine is
+        if process.poll() is not None:
+            raise AssertionError(f"the bake ended before its pause: {process.communicate()}")
         time.sleep(0.05)
-    raise AssertionError("no frame finished in time")
+    return process
 
 
 def test_a_killed_bake_resumes_to_the_same_files(pool, serial, tmp_path):
-    """SIGKILL mid-run leaves only whole files (temporaries are removed by the resumed run) and the
-    resumed bake gives the serial files byte for byte."""
+    """SIGKILL inside frame 3 (its first image written, no record yet) leaves frames 1–2 whole, and
+    the resumed bake removes what frame 3 left and gives the serial files byte for byte."""
     out = tmp_path / "out"
-    process = _start(pool, out)
-    _wait_for_record(out, 2)
+    process = _start_paused(pool, out, "inside", 3, tmp_path)
     process.kill()
     process.communicate()
-    done = len(list((out / ".caustic_volumes" / "frames").glob("*.json")))
-    assert done < 6, "the bake finished before it could be killed"
+    records = sorted(p.name for p in (out / ".caustic_volumes" / "frames").glob("*.json"))
+    assert records == ["+0000001.json", "+0000002.json"]
     resumed = bake(pool, out, "1-6", "--resume")
     assert resumed.returncode == 0, resumed.stderr
-    assert len(json.loads((out / "bake.json").read_text())["reused"]) >= 2
+    assert json.loads((out / "bake.json").read_text())["reused"] == [1, 2]
     assert not [p for p in out.rglob(".tmp-*")]
     assert_same_images(out, serial)
 
 
 def test_ctrl_c_exits_130_with_a_report_a_resume_can_use(pool, serial, tmp_path):
-    """SIGINT mid-run: exit code 130, a one-line message (no traceback), bake.json says interrupted
-    with the frames done; --resume finishes the rest."""
+    """SIGINT after frame 2: exit code 130, a one-line message (no traceback), bake.json says
+    interrupted with frames 1–2 done; --resume finishes the rest to the serial files."""
     out = tmp_path / "out"
-    process = _start(pool, out)
-    _wait_for_record(out, 1)
+    process = _start_paused(pool, out, "after", 2, tmp_path)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     report = json.loads((out / "bake.json").read_text())
-    assert report["status"] == "interrupted" and len(report["frames"]) >= 1
+    assert report["status"] == "interrupted" and [f["frame"] for f in report["frames"]] == [1, 2]
     resumed = bake(pool, out, "1-6", "--resume")
     assert resumed.returncode == 0
+    assert json.loads((out / "bake.json").read_text())["reused"] == [1, 2]
     assert_same_images(out, serial)
+
+
+def test_ctrl_c_inside_a_frame_records_it_as_interrupted(pool, tmp_path):
+    """SIGINT inside frame 2 (an image written, no record): exit 130, frame 2 listed as interrupted
+    with the file it left, frame 1 kept."""
+    out = tmp_path / "out"
+    process = _start_paused(pool, out, "inside", 2, tmp_path)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130 and "Traceback" not in stderr, stderr
+    report = json.loads((out / "bake.json").read_text())
+    assert [f["frame"] for f in report["frames"]] == [1]
+    assert [(f["frame"], f["error"]) for f in report["failed"]] == [(2, "interrupted")]
+    assert report["failed"][0]["files"], "the image frame 2 wrote is accounted for"
 
 
 def test_two_workers_give_the_serial_files_and_one_report(pool, serial, tmp_path):
