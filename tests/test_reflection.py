@@ -1,0 +1,287 @@
+"""Reflected caustics (core/reflection.py) against closed forms and the reflected-photon tracer.
+
+numpy only: the reflected state is baked with the core's exact texel integration
+(``reflection.reflected_texels``, what ``pipeline.draw_uv`` runs); tests/test_reflection_pipeline.py
+bakes the same state through the pipeline. References: PHYSICS.md's closed form for flat water
+(S·R(θᵢ)·(n·(−r))), the independent photon tracer tests/reference/reflected_photons.py (its own
+reflection law and Fresnel, no mirror space), and fluxes summed from the mesh's own area vectors.
+"""
+
+import numpy as np
+import pytest
+
+from addon.core.beams import build_beams
+from addon.core.footprints import integrate_texels
+from addon.core.frame_state import FrameOptions, build_frame_state
+from addon.core.lights import Light
+from addon.core.mesh import vertex_normals
+from addon.core.optics import refract_into_water
+from addon.core.reflection import (
+    MIN_UPWARD,
+    flux_split,
+    mirror_scene,
+    receivers_above_water,
+    reflect_off_water,
+    reflected_beams,
+    reflected_frame_state,
+    reflected_rgb,
+    reflected_texels,
+)
+from addon.core.scene_data import OccluderMesh, ReceiverMesh, SceneData, WaterMesh
+from addon.core.water_space import WaterSpace
+from helpers import IOR, rel_l1, sun, sun_to_light
+from reference.height_fields import WaveField, grid_mesh
+from reference.photon_tracer import Plane
+from reference.reflected_photons import fresnel_reflectance, trace_reflected
+
+EXTENT = (-1.0, 1.0, -1.0, 1.0)
+# Three crossing waves, 1 cm high, 0.5–1.5 m long (slopes ≤ 0.24): reflection doubles the
+# normal's tilt, so their reflected foci lie ~0.5–1 m above the water, on the wall below.
+WAVES = WaveField([0.01, 0.0075, 0.005], [9.0, -4.0, 12.0], [3.0, 9.0, -6.0], [0.3, 1.1, 2.0])
+TILT = 60.0  # sun, degrees from vertical; it stands toward +x, so its light and reflection travel toward −x
+
+
+def plane_receiver(name, plane):
+    """A ``ReceiverMesh`` of a reference ``Plane``: two triangles, uv (0, 0) at the origin, u along
+    u_axis, v along v_axis, so texel (i, j) is the plane's bin (j, i)."""
+    o, u, v = plane.origin, plane.u_axis * plane.u_size, plane.v_axis * plane.v_size
+    corners = np.array([o, o + u, o + u + v, o + v])
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    tri = np.array([[0, 1, 2], [0, 2, 3]])
+    return ReceiverMesh(name, uv[tri], corners[tri], np.broadcast_to(plane.normal, (2, 3, 3)).copy())
+
+
+def water_scene(field, n, light, receivers, occluders=()):
+    vertices, triangles = grid_mesh(field, EXTENT, n)
+    water = WaterMesh("water", vertices, triangles, vertex_normals(vertices, triangles))
+    return SceneData(WaterSpace(np.zeros(3), np.eye(3)), water, list(receivers), light, IOR,
+                     occluders=list(occluders))
+
+
+def bake(state, index, size):
+    return reflected_texels(state, index, size).irradiance.reshape(size, size)
+
+
+# ---------------------------------------------------------------------------------------- optics
+def test_reflectance_and_direction_against_independent_fresnel():
+    """R(θᵢ) equals the reference's own Fresnel reflectance (0°–90°) to 1e-12, R(0) = ((η−1)/(η+1))²,
+    R(90°) = 1, R + T = 1 with optics.refract_into_water; r is the mirror image of −l about n
+    (r·n = l·n, r + l ∥ n) and unit."""
+    angles = np.radians(np.linspace(0.0, 90.0, 181))
+    to_light = np.stack([np.sin(angles), np.zeros_like(angles), np.cos(angles)], axis=1)
+    normals = np.broadcast_to([0.0, 0.0, 1.0], to_light.shape)
+    r = reflect_off_water(to_light, normals, IOR)
+    assert np.allclose(r.reflectance, fresnel_reflectance(np.cos(angles), IOR), rtol=0, atol=1e-12)
+    assert r.reflectance[0] == pytest.approx(((IOR - 1) / (IOR + 1)) ** 2, rel=1e-12)
+    assert r.reflectance[-1] == pytest.approx(1.0, abs=1e-12)
+    assert np.allclose(r.reflectance + refract_into_water(to_light, normals, IOR).transmittance, 1.0, atol=1e-14)
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(200, 3)) * [0.3, 0.3, 0.0] + [0.0, 0.0, 1.0]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    lit = np.broadcast_to(sun_to_light(40.0, 20.0), n.shape)
+    rr = reflect_off_water(lit, n, IOR).directions
+    assert np.allclose(np.linalg.norm(rr, axis=1), 1.0)
+    assert np.allclose(np.sum(rr * n, axis=1), np.sum(lit * n, axis=1))
+    assert np.allclose(np.cross(rr + lit, n), 0.0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------- flat water
+def test_flat_water_wall_matches_closed_form():
+    """Flat water, sun 60° from vertical, a vertical wall above the water facing the reflected light
+    (x = −1.5, normal +x, from 1.5 m under the water to 1.5 m above): every texel within 1% of
+    S·R(60°)·(n·(−r)) times the share of its patch inside the band the reflected light reaches
+    (z from 0.5·cot 60° to 2.5·cot 60°: the water spans x ∈ [−1, 1]); texels below the water
+    line get no reflected light, and the transmitted state (core.frame_state) none above it."""
+    strength, size = 3.0, 64
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, -1.5, 1.5, size, size, facing=1)
+    data = water_scene(WaveField.flat(), 33, sun(sun_to_light(TILT), strength), [plane_receiver("wall", wall)])
+    image = bake(reflected_frame_state(data), 0, size)
+    cot = 1.0 / np.tan(np.radians(TILT))
+    z = np.linspace(-1.5, 1.5, size + 1)
+    share = np.clip(np.minimum(z[1:], 2.5 * cot) - np.maximum(z[:-1], 0.5 * cot), 0.0, None) / (z[1] - z[0])
+    expected = strength * fresnel_reflectance(np.cos(np.radians(TILT)), IOR) * np.sin(np.radians(TILT))
+    assert np.abs(image - expected * share[:, None]).max() <= 0.01 * expected
+    assert image[share > 0.999].min() >= 0.99 * expected
+    assert np.all(image[z[1:] <= 0.0] == 0.0)
+    transmitted = build_frame_state(data, FrameOptions(normals="mesh", shadows=False), 0)
+    below = integrate_texels(transmitted.beams, data.receivers[0].uv, data.receivers[0].positions,
+                             data.receivers[0].normals, size, size).irradiance.reshape(size, size)
+    assert below[z[:-1] < -0.01].max() > 0.0  # it lights the part under the water
+    assert np.all(below[z[:-1] >= 0.0] == 0.0)
+
+
+def test_rgb_colour_and_receiver_order_kept():
+    """``reflected_rgb`` is the per-colour bake times the light's colour, and the mirrored state keeps
+    the receivers in order (a floor under the water first, unreachable: zeros; the wall second)."""
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.0, 1.5, 16, 16, facing=1)
+    floor = Plane.horizontal(-1.0, -1.0, 1.0, -1.0, 1.0, 16, 16)
+    light = sun(sun_to_light(TILT), 2.0, colour=(1.0, 0.5, 0.25))
+    data = water_scene(WaveField.flat(), 9, light, [plane_receiver("floor", floor), plane_receiver("wall", wall)])
+    state = reflected_frame_state(data)
+    assert [r.name for r in state.receivers] == ["floor", "wall"]
+    assert receivers_above_water(data) == [1]
+    rgb = reflected_rgb(state, 1, 16)
+    assert np.allclose(rgb, bake(state, 1, 16)[..., None] * [1.0, 0.5, 0.25])
+    assert rgb.max() > 0.0 and not reflected_rgb(state, 0, 16).any()
+
+
+def test_downward_wound_water_gives_the_same_beams():
+    """Water faces and normals wound downward (as build_beams accepts) give the same reflected beams."""
+    light = sun(sun_to_light(TILT, 15.0))
+    vertices, triangles = grid_mesh(WAVES, EXTENT, 40)
+    normals = vertex_normals(vertices, triangles)
+    up = reflected_beams(vertices, triangles, normals, light, IOR)
+    down = reflected_beams(vertices, triangles[:, ::-1], -normals, light, IOR)
+    assert len(up) == len(down) == len(triangles)
+    assert np.allclose(np.sort(up.power), np.sort(down.power), rtol=1e-12)
+    assert up.power.sum() == pytest.approx(down.power.sum(), rel=1e-12)
+    assert np.all(up.directions[:, :, 2] < -MIN_UPWARD)  # mirror space: going down
+
+
+# --------------------------------------------------------------------------------------- energy
+def test_transmitted_plus_reflected_is_incident_per_beam_and_in_total():
+    """Per triangle of a wavy mesh, Φ_t + Φ_r = S·max(0, l·A) (A from the mesh's own corners) to
+    1e-12; build_beams' Φ and reflected_beams' Φ_r are those parts; in total Σ Φ_t + Σ Φ_r =
+    S·l·Σ A, and the reflected share Σ Φ_r / incident agrees with the photon tracer's independent
+    integral of S·R·max(0, l·n)/n_z within 0.2%."""
+    to_light = sun_to_light(TILT, 15.0)
+    light = sun(to_light, 2.5)
+    vertices, triangles = grid_mesh(WAVES, EXTENT, 120)
+    normals = vertex_normals(vertices, triangles)
+    p = vertices[triangles]
+    area = 0.5 * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    incident = 2.5 * np.maximum(area @ to_light, 0.0)
+    split = flux_split(vertices, triangles, normals, light, IOR)
+    assert np.allclose(split.incident, incident, rtol=1e-12, atol=0)
+    assert np.allclose(split.transmitted + split.reflected, incident, rtol=1e-12, atol=0)
+    transmitted = build_beams(vertices, triangles, normals, light, IOR)
+    reflected = reflected_beams(vertices, triangles, normals, light, IOR)
+    assert len(transmitted) == len(reflected) == len(triangles)  # gentle waves: every beam kept
+    assert np.allclose(transmitted.power, split.transmitted, rtol=1e-12)
+    assert np.allclose(reflected.power, split.reflected, rtol=1e-12)
+    total = 2.5 * float(area.sum(axis=0) @ to_light)
+    assert transmitted.power.sum() + reflected.power.sum() == pytest.approx(total, rel=1e-12)
+    photons = trace_reflected(WAVES, EXTENT, to_light, 2.5, IOR, [], 1_000_000, seed=2)
+    assert photons.flux_reflected / photons.flux_incident == pytest.approx(reflected.power.sum() / total, rel=2e-3)
+
+
+def test_reflected_flux_all_lands_on_a_large_ceiling():
+    """Every reflected beam's flux lands on a ceiling 0.6 m above wavy water that catches all of it
+    (through the foci): ∫E dA over the bake = Σ Φ_r within 1e-9 (exact footprints, no cap). Shadows
+    off: the ceiling would shade the water from the sun."""
+    light = sun(sun_to_light(30.0, 10.0))
+    ceiling = Plane((-3.0, 3.0, 0.6), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0), 6.0, 6.0, 8, 8)  # normal −z, facing down
+    data = water_scene(WAVES, 60, light, [plane_receiver("ceiling", ceiling)])
+    state = reflected_frame_state(data, shadows=False)
+    result = reflected_texels(state, 0, 64)
+    assert len(state.beams) == 2 * 59 * 59
+    assert result.flux == pytest.approx(state.beams.power.sum(), rel=1e-9)
+    assert (result.irradiance * result.patch_area).sum() == pytest.approx(result.flux, rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------- waves
+@pytest.fixture(scope="module")
+def wavy_wall():
+    wall = Plane.vertical_x(-1.2, -0.5, 0.5, 0.3, 1.2, 128, 128, facing=1)
+    photons = trace_reflected(WAVES, EXTENT, sun_to_light(TILT), 1.0, IOR, [wall], 8_000_000, seed=3)
+    return wall, photons
+
+
+def test_waves_on_a_wall_match_reflected_photons(wavy_wall):
+    """Wavy water, sun 60°, a wall above the water facing the reflected light: the 300² mesh's bake at
+    128² texels within 5% rel-L1 of 8·10⁶ stratified reflected photons binned alike (their own
+    noise: ≈ 2.2%, from two seeds 3.1% apart); the reference shows focused light (max/mean > 5), and
+    the flux on the wall agrees within 1%."""
+    wall, photons = wavy_wall
+    reference = photons.irradiance[0]
+    assert reference.max() / reference.mean() > 5.0
+    data = water_scene(WAVES, 300, sun(sun_to_light(TILT)), [plane_receiver("wall", wall)])
+    image = bake(reflected_frame_state(data), 0, 128)
+    assert rel_l1(image, reference) <= 0.05
+    assert image.sum() == pytest.approx(reference.sum(), rel=0.01)
+    assert photons.flux_into_water == 0.0
+
+
+# ------------------------------------------------------------------------------ edges and limits
+@pytest.mark.parametrize("tilt", [85.0, 89.9, 90.0, 95.0, 180.0])
+def test_grazing_sun_and_light_below_the_horizon_stay_finite(tilt):
+    """A sun at 85°–89.9° (R → 1), on the horizon, below it and straight below the water: finite
+    reflectances, beams and bakes (no inf/NaN), R ≤ 1; light at or below the horizon reflects
+    nothing. At 85° the flat-water wall still gets S·R(85°)·sin 85° where lit (within 1%)."""
+    to_light = sun_to_light(tilt)
+    r = reflect_off_water(to_light[None], np.array([[0.0, 0.0, 1.0]]), IOR)
+    assert np.all(np.isfinite(r.directions)) and 0.0 <= r.reflectance[0] <= 1.0
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, -0.2, 0.4, 32, 32, facing=1)
+    for field in (WaveField.flat(), WAVES):
+        data = water_scene(field, 33, sun(to_light), [plane_receiver("wall", wall)])
+        beams = reflected_beams(data.water.vertices, data.water.triangles, data.water.normals, data.light, IOR)
+        assert np.all(np.isfinite(beams.power)) and np.all(np.isfinite(beams.directions))
+        assert np.all(np.isfinite(beams.flat_direction)) and beams.flat_direction[2] < 0.0
+        image = bake(reflected_frame_state(data), 0, 32)
+        assert np.all(np.isfinite(image))
+        if tilt > 90.0:
+            assert len(beams) == 0 and not image.any()
+    if tilt == 85.0:
+        expected = fresnel_reflectance(np.cos(np.radians(tilt)), IOR) * np.sin(np.radians(tilt))
+        flat = bake(reflected_frame_state(water_scene(WaveField.flat(), 33, sun(to_light),
+                                                      [plane_receiver("wall", wall)])), 0, 32)
+        lit = flat[flat > 0.0]
+        assert expected > 0.5 and lit.max() == pytest.approx(expected, rel=0.01)
+
+
+def test_lamp_under_the_water_reflects_nothing():
+    """A point lamp below the water (every vertex sees it from below the horizon): no beams, zeros."""
+    lamp = Light("POINT", np.ones(3), 100.0, position=np.array([0.0, 0.0, -1.0]))
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.0, 1.0, 8, 8, facing=1)
+    state = reflected_frame_state(water_scene(WAVES, 20, lamp, [plane_receiver("wall", wall)]))
+    assert len(state.beams) == 0 and not bake(state, 0, 8).any()
+
+
+def test_occluder_above_the_water_shadows_the_reflection():
+    """A board 0.6 m above flat water between it and the wall (x ∈ [−1.45, −1.2]) casts a reflected
+    shadow (``shadows.refracted_reach`` in mirror space; the sun's own shadow on the water is left
+    out with light_weights = 1): the wall gets nothing in the band where the board's mirror image
+    cuts the rays (closed form, less one beam footprint each side), the same light elsewhere, and
+    nowhere more."""
+    size = 64
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.0, 1.5, size, size, facing=1)
+    board = np.array([[-1.45, -2.0, 0.6], [-1.2, -2.0, 0.6], [-1.2, 2.0, 0.6], [-1.45, 2.0, 0.6]])
+    occluder = OccluderMesh("board", board, np.array([[0, 1, 2], [0, 2, 3]]))
+    light = sun(sun_to_light(TILT))
+    plain_data = water_scene(WaveField.flat(), 129, light, [plane_receiver("wall", wall)])
+    data = water_scene(WaveField.flat(), 129, light, [plane_receiver("wall", wall)], [occluder])
+    ones = np.ones(len(data.water.vertices))
+    plain = bake(reflected_frame_state(plain_data, light_weights=ones), 0, size)
+    state = reflected_frame_state(data, light_weights=ones)
+    assert state.reach is not None
+    shadowed = bake(state, 0, size)
+    assert np.all(shadowed <= plain * (1 + 1e-12))
+    # Rays cross 0.6 m at x ∈ [−1.45, −1.2] and reach the wall (x = −1.5) 0.05–0.3 m further on,
+    # 0.05·cot 60° to 0.3·cot 60° higher.
+    cot = 1.0 / np.tan(np.radians(TILT))
+    lo, hi, margin = 0.6 + 0.05 * cot, 0.6 + 0.3 * cot, 0.01
+    z = np.linspace(0.0, 1.5, size + 1)
+    inside = (z[:-1] >= lo + margin) & (z[1:] <= hi - margin)
+    outside = (z[1:] <= lo - margin) | (z[:-1] >= hi + margin)
+    assert inside.sum() >= 4 and np.all(shadowed[inside] == 0.0) and plain[inside].min() > 0.0
+    assert np.allclose(shadowed[outside], plain[outside], rtol=1e-12)
+    assert plain[outside].max() > 0.0
+
+
+def test_mirror_scene_keeps_geometry():
+    """Mirrored receivers: z negated, corners reversed (uv with them), area vectors on the normals' side."""
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.0, 1.5, 4, 4, facing=1)
+    tilted = ReceiverMesh("tilted", np.array([[[0, 0], [1, 0], [0, 1.0]]]),
+                          np.array([[[0.0, 0.0, 1.0], [1.0, 0.0, 1.2], [0.0, 1.0, 1.1]]]),
+                          np.array([[[0.0, -0.2, -1.0]] * 3]) / np.hypot(0.2, 1.0))
+    data = water_scene(WaveField.flat(), 5, sun(sun_to_light(TILT)), [plane_receiver("wall", wall), tilted])
+    for real, mirrored in zip(data.receivers, mirror_scene(data).receivers):
+        assert np.allclose(mirrored.positions[:, ::-1] * [1, 1, -1], real.positions)
+        assert np.allclose(mirrored.uv[:, ::-1], real.uv)
+        for mesh in (real, mirrored):
+            p = mesh.positions
+            area = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+            orient = np.sign(np.sum(area * mesh.normals.sum(axis=1), axis=1))
+            assert np.all(orient == np.sign(np.sum(np.cross(real.positions[:, 1] - real.positions[:, 0],
+                                                            real.positions[:, 2] - real.positions[:, 0])
+                                                   * real.normals.sum(axis=1), axis=1)))
