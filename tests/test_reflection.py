@@ -26,6 +26,7 @@ from addon.core.reflection import (
     reflected_frame_state,
     reflected_rgb,
     reflected_texels,
+    reflections_plan,
 )
 from addon.core.scene_data import OccluderMesh, ReceiverMesh, SceneData, WaterMesh
 from addon.core.water_space import WaterSpace
@@ -285,3 +286,30 @@ def test_mirror_scene_keeps_geometry():
             assert np.all(orient == np.sign(np.sum(np.cross(real.positions[:, 1] - real.positions[:, 0],
                                                             real.positions[:, 2] - real.positions[:, 0])
                                                    * real.normals.sum(axis=1), axis=1)))
+
+
+def test_planner_skips_reflections_that_reach_no_receiver():
+    """``reflections_plan``: off, a sun below the horizon, or only receivers under the water's lowest
+    point: skipped (and why); a wall above the water: run, naming it."""
+    floor = plane_receiver("floor", Plane.horizontal(-1.0, -1.0, 1.0, -1.0, 1.0, 4, 4))
+    wall = plane_receiver("wall", Plane.vertical_x(-1.5, -0.5, 0.5, -0.5, 1.0, 4, 4, facing=1))
+    light = sun(sun_to_light(TILT))
+    assert reflections_plan(water_scene(WAVES, 9, light, [floor, wall])) == (True, "receivers above the water: wall")
+    assert reflections_plan(water_scene(WAVES, 9, light, [floor, wall]), enabled=False)[0] is False
+    run, why = reflections_plan(water_scene(WAVES, 9, light, [floor]))
+    assert not run and "no receiver" in why
+    run, why = reflections_plan(water_scene(WAVES, 9, sun(sun_to_light(100.0)), [floor, wall]))
+    assert not run and "horizon" in why
+
+
+def test_next_frame_reuses_the_hierarchy_and_bakes_the_same():
+    """A second frame (the waves moved) with ``previous``: the hierarchy object is reused and the bake
+    equals a fresh state's to 1e-12."""
+    wall = plane_receiver("wall", Plane.vertical_x(-1.2, -0.5, 0.5, 0.3, 1.2, 32, 32, facing=1))
+    light = sun(sun_to_light(TILT))
+    first = reflected_frame_state(water_scene(WAVES, 60, light, [wall]))
+    moved = WaveField(WAVES.amplitudes, WAVES.kx, WAVES.ky, WAVES.phases + 0.4)
+    second = reflected_frame_state(water_scene(moved, 60, light, [wall]), previous=first)
+    fresh = reflected_frame_state(water_scene(moved, 60, light, [wall]))
+    assert second.hierarchy is first.hierarchy and fresh.hierarchy is not first.hierarchy
+    assert np.allclose(bake(second, 0, 32), bake(fresh, 0, 32), rtol=1e-12, atol=0)

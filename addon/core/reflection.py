@@ -201,6 +201,22 @@ def receivers_above_water(data):
     return [k for k, r in enumerate(data.receivers) if len(r.positions) and float(np.max(r.positions[..., 2])) > low]
 
 
+def reflections_plan(data, enabled=True):
+    """(run, why) for the frame's planner record: whether to build the reflected state of ``data``
+    (a real-space ``SceneData``) and why. ``enabled``: the ``reflections`` setting. Skipped when off,
+    when the light reaches the water from at or below the horizon everywhere, or when no receiver
+    reaches above the water's lowest point (``receivers_above_water``)."""
+    if not enabled:
+        return False, "skipped: reflections are off"
+    vertices = np.asarray(data.water.vertices, dtype=np.float64)
+    if not len(vertices) or not np.any(data.light.incident(vertices).to_light[:, 2] > 0.0):
+        return False, "skipped: the light reaches the water from at or below the horizon"
+    above = receivers_above_water(data)
+    if not above:
+        return False, "skipped: no receiver reaches above the water"
+    return True, "receivers above the water: " + ", ".join(data.receivers[k].name for k in above)
+
+
 @dataclass
 class MirroredScene(SceneData):
     """A ``SceneData`` in mirror space (the light unchanged; see the module docstring).
@@ -226,7 +242,7 @@ def mirror_scene(data):
                          data.light_name, source=data)
 
 
-def reflected_frame_state(data, normals=None, frame=0, mesh=None, light_weights=None, shadows=True):
+def reflected_frame_state(data, normals=None, frame=0, mesh=None, light_weights=None, shadows=True, previous=None):
     """A drawable ``FrameState`` of the reflected light of one frame, in mirror space.
 
     data: the frame's real-space ``SceneData``. The beams come from ``mesh`` when given (the
@@ -242,7 +258,9 @@ def reflected_frame_state(data, normals=None, frame=0, mesh=None, light_weights=
     The state's ``scene`` is a ``MirroredScene``: ``state.receivers`` are ``data.receivers`` in the
     same order, mirrored, so ``pipeline.draw_uv(state, index, ...)`` bakes receiver ``index``'s
     reflected caustic straight into its own UV space (UVs are not mirrored). ``passes`` says what
-    ran; beams that reach no receiver are dropped.
+    ran; beams that reach no receiver are dropped. previous: the reflected state of the frame
+    before, whose hierarchy is reused (and updated: do not draw ``previous`` again) while the mesh
+    keeps its topology and its xy bounds within a leaf.
     """
     passes = {}
     if mesh is None:
@@ -263,7 +281,10 @@ def reflected_frame_state(data, normals=None, frame=0, mesh=None, light_weights=
                              mirror_vectors(mesh.normals))
     boxes = receiver_boxes(scene.receivers)
     z_bottom = float(boxes[:, 0, 2].min()) - 2 * SPAN_PAD if len(boxes) else 0.0
-    hierarchy = BeamHierarchy.build(mirrored_mesh.vertices, mirrored_mesh.triangles).update(beams, z_bottom)
+    hierarchy = _reusable_hierarchy(previous, mirrored_mesh)
+    if hierarchy is None:
+        hierarchy = BeamHierarchy.build(mirrored_mesh.vertices, mirrored_mesh.triangles)
+    hierarchy.update(beams, z_bottom)
     if len(beams) and len(boxes):
         rows = np.sort(hierarchy.cull_and_clamp((), boxes, pad=SPAN_PAD).rows)
         if len(rows) < len(beams):
@@ -286,6 +307,19 @@ def reflected_frame_state(data, normals=None, frame=0, mesh=None, light_weights=
     passes["reflections"] = {"beams": len(beams), "flux_w": float(beams.power.sum())}
     return FrameState(frame, scene, beams, hierarchy, boxes, z_bottom, warnings=[], reach=reach, passes=passes,
                       mesh=mirrored_mesh)
+
+
+def _reusable_hierarchy(previous, mesh):
+    """``previous.hierarchy`` when it serves ``mesh`` (a ``BeamMesh``): the same vertex and triangle
+    counts and xy bounds within a leaf of where it was built (leaves only group beams: culling stays
+    exact either way), else None. The rule of ``frame_state.build_frame_state``."""
+    hierarchy = None if previous is None else previous.hierarchy
+    if hierarchy is None or not hierarchy.fits(mesh.vertices, mesh.triangles) or not len(mesh.vertices):
+        return None
+    xy = mesh.vertices[:, :2]
+    leaf = (hierarchy.bounds[1] - hierarchy.bounds[0]) / (np.array(hierarchy.buckets) << hierarchy.depth)
+    moved = np.abs(np.stack([xy.min(axis=0), xy.max(axis=0)]) - hierarchy.bounds)
+    return hierarchy if np.all(moved <= leaf) else None
 
 
 def reflected_texels(state, index, resolution):
