@@ -313,3 +313,25 @@ def test_next_frame_reuses_the_hierarchy_and_bakes_the_same():
     fresh = reflected_frame_state(water_scene(moved, 60, light, [wall]))
     assert second.hierarchy is first.hierarchy and fresh.hierarchy is not first.hierarchy
     assert np.allclose(bake(second, 0, 32), bake(fresh, 0, 32), rtol=1e-12, atol=0)
+
+
+def convergence_table(sizes=(150, 300, 600), photons=16_000_000):
+    """Print rel-L1 of the wavy-wall bake (128²) against 2 × ``photons`` reflected photons for each
+    water mesh size (docs/reflections.md): ``PYTHONPATH=.:tests .venv/bin/python -c
+    "import test_reflection as t; t.convergence_table()"``."""
+    import time
+
+    wall = Plane.vertical_x(-1.2, -0.5, 0.5, 0.3, 1.2, 128, 128, facing=1)
+    runs = [trace_reflected(WAVES, EXTENT, sun_to_light(TILT), 1.0, IOR, [wall], photons, seed=s).irradiance[0]
+            for s in (3, 4)]
+    reference = 0.5 * (runs[0] + runs[1])
+    spread = rel_l1(runs[0], runs[1])
+    print(f"photons: seed-to-seed rel-L1 {spread:.4f}, max/mean {reference.max() / reference.mean():.1f}")
+    for n in sizes:
+        started = time.perf_counter()
+        state = reflected_frame_state(water_scene(WAVES, n, sun(sun_to_light(TILT)), [plane_receiver("wall", wall)]))
+        built = time.perf_counter()
+        image = bake(state, 0, 128)
+        print(f"{n}²: rel-L1 {rel_l1(image, reference):.4f}, flux ratio {image.sum() / reference.sum():.5f}, "
+              f"state {built - started:.2f} s, bake {time.perf_counter() - built:.2f} s")
+
