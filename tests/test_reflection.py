@@ -335,3 +335,30 @@ def convergence_table(sizes=(150, 300, 600), photons=16_000_000):
         print(f"{n}²: rel-L1 {rel_l1(image, reference):.4f}, flux ratio {image.sum() / reference.sum():.5f}, "
               f"state {built - started:.2f} s, bake {time.perf_counter() - built:.2f} s")
 
+
+
+def test_point_lamp_over_flat_water_matches_its_mirror_image():
+    """A point lamp (power P, I = P/4π) 0.8 m above flat water: on a wall above the water the reflected
+    light is that of the lamp's mirror image P' 0.8 m below, I·R(θ)·(N·(−r̂))/|x − P'|² with r̂ along
+    x − P' and cos θ = r̂.z (the image law; every wall point's ray crosses the water inside it). 32²
+    texels (each against the mean of 4×4 closed-form samples over it) within 1% with a 193² water
+    mesh (measured 0.30%; 97²: 1.5%, 49²: 4.5%: the first-order footprints of diverging beams on a
+    tilted plane), the wall's flux within 0.1%: per-vertex light directions and 1/r²."""
+    power, lamp = 40.0, np.array([0.3, 0.0, 0.8])
+    light = Light("POINT", np.ones(3), power, position=lamp)
+    size, sub = 32, 4
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.4, 1.0, size, size, facing=1)
+    state = reflected_frame_state(water_scene(WaveField.flat(), 193, light, [plane_receiver("wall", wall)]))
+    image = bake(state, 0, size)
+    f = (np.arange(size * sub) + 0.5) / (size * sub)
+    s, r = np.meshgrid(f * wall.u_size, f * wall.v_size)
+    x = wall.origin + s[..., None] * wall.u_axis + r[..., None] * wall.v_axis
+    offset = x - lamp * [1.0, 1.0, -1.0]
+    distance = np.linalg.norm(offset, axis=-1)
+    ray = offset / distance[..., None]
+    crossing = lamp[:2] * [1.0, 1.0] + ray[..., :2] * (0.8 / ray[..., 2:3])
+    assert np.all(np.abs(crossing) <= 1.0)
+    closed = power / (4 * np.pi) * fresnel_reflectance(ray[..., 2], IOR) * (-ray @ wall.normal) / distance**2
+    expected = closed.reshape(size, sub, size, sub).mean(axis=(1, 3))
+    assert np.abs(image / expected - 1.0).max() <= 0.01
+    assert image.sum() == pytest.approx(expected.sum(), rel=1e-3)
