@@ -18,6 +18,7 @@ from addon.core.mesh import vertex_normals
 from addon.core.optics import refract_into_water
 from addon.core.reflection import (
     MIN_UPWARD,
+    bake_reflected,
     flux_split,
     mirror_scene,
     receivers_above_water,
@@ -112,7 +113,8 @@ def test_flat_water_wall_matches_closed_form():
 
 
 def test_rgb_colour_and_receiver_order_kept():
-    """``reflected_rgb`` is the per-colour bake times the light's colour, and the mirrored state keeps
+    """``reflected_rgb`` is the per-colour bake times the light's colour (``bake_reflected`` of the
+    SceneData the same), and the mirrored state keeps
     the receivers in order (a floor under the water first, unreachable: zeros; the wall second)."""
     wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.0, 1.5, 16, 16, facing=1)
     floor = Plane.horizontal(-1.0, -1.0, 1.0, -1.0, 1.0, 16, 16)
@@ -124,6 +126,7 @@ def test_rgb_colour_and_receiver_order_kept():
     rgb = reflected_rgb(state, 1, 16)
     assert np.allclose(rgb, bake(state, 1, 16)[..., None] * [1.0, 0.5, 0.25])
     assert rgb.max() > 0.0 and not reflected_rgb(state, 0, 16).any()
+    assert np.array_equal(bake_reflected(data, 1, 16), rgb)  # from the SceneData: the same state built
 
 
 def test_downward_wound_water_gives_the_same_beams():

@@ -114,3 +114,26 @@ def test_gpu_bake_of_the_reflected_state_matches_the_cpu(states):
     cpu = draw_uv(reflected, 0, SIZE).image
     gpu = draw_uv(reflected, 0, SIZE, backend="gpu").image
     assert np.abs(gpu - cpu).max() <= 1e-4 * cpu.max()
+
+
+def test_bake_frame_writes_the_reflected_state_as_it_is(states, tmp_path):
+    """bake.bake_frame accepts the reflected state unchanged: its EXR for the wall holds draw_uv's image
+    (float32), which equals core.reflection.bake_reflected's; the record counts the reflected beams."""
+    import bpy
+
+    from addon.bake import bake_frame
+    from addon.core.reflection import bake_reflected
+    from addon.pipeline import draw_uv
+    from addon.settings import BakeSettings
+
+    _, reflected = states
+    settings = BakeSettings(frames=(1,), out_dir=str(tmp_path), resolution=SIZE, previews=False)
+    record = bake_frame(reflected, settings, backend="cpu")
+    assert record["beams"] == len(reflected.beams)
+    image = bpy.data.images.load(record["receivers"]["Wall"]["exr"])
+    pixels = np.empty(SIZE * SIZE * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    bpy.data.images.remove(image)
+    expected = draw_uv(reflected, 0, SIZE).image
+    assert np.allclose(pixels.reshape(SIZE, SIZE, 4)[..., :3], expected, rtol=1e-6, atol=1e-9)
+    assert np.array_equal(bake_reflected(reflected, 0, SIZE), expected)

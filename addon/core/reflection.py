@@ -340,3 +340,12 @@ def reflected_rgb(state, index, resolution):
     result = reflected_texels(state, index, resolution)
     return (result.irradiance[:, None] * np.asarray(state.beams.colour, dtype=np.float64)).reshape(
         resolution, resolution, 3)
+
+
+def bake_reflected(state_or_data, index, resolution, **options):
+    """(resolution, resolution, 3) RGB reflected irradiance (W/m², row v = 0 first) of receiver
+    ``index``, CPU exact: from a ``reflected_frame_state`` or from a real-space ``SceneData`` (its
+    reflected state built with ``options``, the keywords of ``reflected_frame_state``)."""
+    state = state_or_data if isinstance(state_or_data, FrameState) else reflected_frame_state(state_or_data,
+                                                                                                **options)
+    return reflected_rgb(state, index, resolution)
