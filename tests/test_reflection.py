@@ -365,3 +365,22 @@ def test_point_lamp_over_flat_water_matches_its_mirror_image():
     expected = closed.reshape(size, sub, size, sub).mean(axis=(1, 3))
     assert np.abs(image / expected - 1.0).max() <= 0.01
     assert image.sum() == pytest.approx(expected.sum(), rel=1e-3)
+
+
+def test_on_waves_each_side_of_the_water_line_gets_its_own_light():
+    """A wall crossing wavy water: reflected light only on texels reaching above the water's lowest
+    point, refracted light only on texels reaching below its highest point (each ray lands on its
+    own side of the water point it left); both sides lit."""
+    size = 64
+    wall = Plane.vertical_x(-1.3, -0.5, 0.5, -0.5, 0.5, size, size, facing=1)
+    data = water_scene(WAVES, 120, sun(sun_to_light(TILT)), [plane_receiver("wall", wall)])
+    low, high = data.water.vertices[:, 2].min(), data.water.vertices[:, 2].max()
+    reflected = bake(reflected_frame_state(data, shadows=False), 0, size)
+    transmitted = build_frame_state(data, FrameOptions(normals="mesh", shadows=False), 0)
+    r = data.receivers[0]
+    refracted = integrate_texels(transmitted.beams, r.uv, r.positions, r.normals, size, size).irradiance
+    refracted = refracted.reshape(size, size)
+    z = np.linspace(-0.5, 0.5, size + 1)
+    assert reflected.max() > 0.0 and refracted.max() > 0.0
+    assert reflected[z[1:] < low].max() <= 1e-12 * reflected.max()
+    assert refracted[z[:-1] > high].max() <= 1e-12 * refracted.max()

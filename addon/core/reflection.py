@@ -71,7 +71,7 @@ def reflect_off_water(to_light, normals, ior):
 
     r = −l + 2(l·n)n (unit: normalised again against rounding). R = 1 − T with T
     ``optics.fresnel_transmittance`` at cos θₜ from Snell's law, so R + T = 1 exactly where lit;
-    grazing light (cos θᵢ → 0) gives R → 1 and r → −l mirrored, finite. Where cos θᵢ ≤ 0 (the
+    grazing light (cos θᵢ → 0) gives R → 1 and r → −l (the light skims on), finite. Where cos θᵢ ≤ 0 (the
     vertex faces away from the light) R = 0 and r is meaningless (finite)."""
     to_light = np.asarray(to_light, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
@@ -123,7 +123,7 @@ def _oriented(vertices, triangles, normals):
 
 
 def _corner_flux(light, vertices, triangles, normals, area_vectors, ior, light_weights):
-    """(reflection, corner light (T, 3) = Eᵢ·[lᵢ.z > 0]·wᵢ·max(0, lᵢ·A), W, and to_light (V, 3))."""
+    """(the vertices' ``Reflection``, the light at each triangle corner (T, 3) Eᵢ·[lᵢ.z > 0]·wᵢ·max(0, lᵢ·A), W)."""
     to_light, irradiance = light.incident(vertices)
     irradiance = np.where(to_light[:, 2] > 0.0, irradiance, 0.0)  # at or below the horizon: nothing
     if light_weights is not None:
