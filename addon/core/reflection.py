@@ -209,7 +209,9 @@ def reflections_plan(data, enabled=True):
     if not enabled:
         return False, "skipped: reflections are off"
     vertices = np.asarray(data.water.vertices, dtype=np.float64)
-    if not len(vertices) or not np.any(data.light.incident(vertices).to_light[:, 2] > 0.0):
+    if not len(vertices):
+        return False, "skipped: the water has no vertices"
+    if not np.any(data.light.incident(vertices).to_light[:, 2] > 0.0):
         return False, "skipped: the light reaches the water from at or below the horizon"
     above = receivers_above_water(data)
     if not above:
