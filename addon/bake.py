@@ -31,7 +31,7 @@ from .core.plain_json import plain
 from .core.plan import choose_mode
 from .core.projector import PROJECTOR
 from .gpu_backend import choose_backend, gpu_status
-from .pipeline import UVImage, draw_uv, frame_restored, prepare, read_frame, setup
+from .pipeline import UVImage, draw_uv, frame_restored, prepare, reaches, read_frame, setup
 from .scene import blend_filepath
 from .settings import REPORT_FILE, BakeSettings, check_bake, receiver_folders
 from .settings_schema import pixel_fields
@@ -390,7 +390,7 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
     unlit = []
     for index, receiver in enumerate(state.receivers):
         size = settings.resolution
-        if "unlit" not in force and not len(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows):
+        if "unlit" not in force and not reaches(state, index):
             unlit.append(receiver.name)  # no beam reaches it: zeros, nothing evaluated
             baked = UVImage(np.zeros((size, size, 3)), 0, {"raster": 0.0, "irradiance": 0.0})
         else:

@@ -20,6 +20,7 @@ from .core.diagnosis import check_beam_range, frame_warnings
 from .core.footprints import integrate_texels
 from .core.frame_state import FrameOptions, build_frame_state
 from .core.projector import projector_receiver
+from .core.reflection import reflected_frame_state, reflections_plan
 from .core.uv_raster import average_subsamples, rasterize_uv
 from .scene import Roles, read_scene, resolve_roles, scene_ior
 from .settings import BAND_SAMPLES, check_scene_settings
@@ -40,7 +41,7 @@ def setup(scene, settings):
     The water's IOR: ``settings.ior`` when given, else the water material's, else the panel's."""
     check_scene_settings(settings)
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light,
-                          projector=getattr(settings, "projector", False))
+                          projector=getattr(settings, "projector", False), reflections=settings.reflections)
     ior = settings.ior if settings.ior is not None else roles.ior if roles.ior is not None else scene_ior(scene)
     return SceneSetup(roles, float(ior), settings)
 
@@ -74,7 +75,18 @@ def prepare(depsgraph, scene_setup, frame, previous=None, data=None):
     state = build_frame_state(data, options, frame, previous)
     check_beam_range(state.beams, data.light_name, float(data.light.strength))
     state.warnings.extend(frame_warnings(data, state.beams))
+    run, why = reflections_plan(data, scene_setup.settings.reflections)
+    state.passes["reflections"] = why
+    if run:
+        state.reflected = reflected_frame_state(data, frame=frame, mesh=state.mesh, shadows=options.shadows,
+                                                previous=getattr(previous, "reflected", None))
     return state
+
+
+def reaches(state, index):
+    """True when a beam of ``state`` (transmitted, or reflected) reaches receiver ``index``'s box."""
+    states = (state,) if state.reflected is None else (state, state.reflected)
+    return any(len(s.cull((), boxes=s.receiver_boxes[index:index + 1]).rows) for s in states)
 
 
 @contextlib.contextmanager
@@ -120,7 +132,20 @@ def draw_uv(state, index, resolution, samples=1, mode="vector", backend="cpu", i
     24 bytes a texel, is the only thing that grows with the resolution). Where the state has
     underwater shadows (``state.reach``), both kernels weight each beam by the share of its
     corners' light that reaches the receiver (``blocked_below`` on the CPU, its id on the GPU).
+    Where the state has reflected light (``state.reflected``: the same receivers, in mirror space)
+    that reaches the receiver, its texture is added: one irradiance per texel, transmitted + reflected.
     """
+    baked = _draw_uv_light(state, index, resolution, samples, mode, backend, integration, band_samples)
+    if state.reflected is not None and reaches(state.reflected, index):
+        mirrored = _draw_uv_light(state.reflected, index, resolution, samples, mode, backend, integration,
+                                  band_samples)
+        timing = {k: baked.timing[k] + mirrored.timing[k] for k in baked.timing}
+        baked = UVImage(baked.image + mirrored.image, max(baked.samples, mirrored.samples), timing)
+    return baked
+
+
+def _draw_uv_light(state, index, resolution, samples, mode, backend, integration, band_samples):
+    """``draw_uv`` of one state's own beams (transmitted, or a reflected state's mirrored ones)."""
     if integration == "exact":
         return _draw_uv_exact(state, index, resolution, backend)
     fine = resolution * samples

@@ -73,23 +73,24 @@ class RolePick:
     error: CausticInputError = None
 
 
-def resolve_roles(scene, water=None, receivers=None, light=None, projector=False):
+def resolve_roles(scene, water=None, receivers=None, light=None, projector=False, reflections=True):
     """The ``Roles`` of ``scene`` (``pick_roles``); raises its first error."""
-    pick = pick_roles(scene, water, receivers, light, projector)
+    pick = pick_roles(scene, water, receivers, light, projector, reflections)
     if pick.error is not None:
         raise pick.error
     return pick.roles
 
 
-def pick_roles(scene, water=None, receivers=None, light=None, projector=False):
+def pick_roles(scene, water=None, receivers=None, light=None, projector=False, reflections=True):
     """Find the water, light, receivers and occluders of ``scene``, each with its reason.
 
     Explicit names win; then the objects' Caustic Role; then auto-detection among the objects the
     view layer renders: the water is the mesh with a refracting material (Glass or Refraction BSDF,
     or a Principled BSDF with Transmission Weight ≥ 0.5), else the one whose name contains "water";
     the light is the panel's Light or the scene's only sun/point/spot light; receivers are the other
-    meshes with a UV map that reach below the water's highest point; occluders the meshes left (not
-    set to Ignore). With ``projector``, meshes without a UV map below the water are ``projected``
+    meshes with a UV map that reach below the water's highest point (with ``reflections``, also those
+    wholly above it: the light the water mirrors reaches them); occluders the meshes left (not set to
+    Ignore). With ``projector``, meshes without a UV map below the water are ``projected``
     (lit through the projector map) instead of occluders. Every problem is listed in the findings
     (what Auto-detect shows); ``error`` is the first one that stops a command.
     """
@@ -109,7 +110,7 @@ def pick_roles(scene, water=None, receivers=None, light=None, projector=False):
     water_obj, ior = found if found is not None else (None, None)
     light_obj = attempt("Light", _pick_light, scene, objects, light, water_obj, findings)
     meshes = None if water_obj is None else attempt("Receiver", _pick_meshes, scene, objects, water_obj, receivers,
-                                                    projector, findings)
+                                                    projector, reflections, findings)
     if errors:
         return RolePick(findings, None, errors[0])
     receiver_objs, occluders, projected, warnings = meshes
@@ -293,7 +294,7 @@ def _z_range(obj):
     return min(heights), max(heights)
 
 
-def _pick_meshes(scene, objects, water, names, projector, findings):
+def _pick_meshes(scene, objects, water, names, projector, reflections, findings):
     """(receivers, occluders, projected, warnings) among the meshes other than the water."""
     warnings = []
     explicit = [_named(scene, n, "a receiver") for n in names] if names else []
@@ -336,15 +337,18 @@ def _pick_meshes(scene, objects, water, names, projector, findings):
             continue
         elif role == "OCCLUDER":
             occlude(obj, "Caustic Role set")
-        elif _z_range(obj)[0] >= water_top:
+        elif _z_range(obj)[0] >= water_top and not (reflections and obj.data.uv_layers):
             occlude(obj, "above the water")
+        elif _z_range(obj)[0] >= water_top:
+            receive(obj, "above the water: the light the water reflects")
         elif tagged:
             occlude(obj, "other objects are the receivers")
         else:
             receive(obj, "reaches below the water")
     if not receivers and not projected:
         hint = "" if projector else " (meshes without UVs: bake with --projector)"
-        raise CausticInputError(f"no receivers: no mesh with a UV map below the water; pass --receivers{hint}")
+        where = "" if reflections else " below the water"
+        raise CausticInputError(f"no receivers: no mesh with a UV map{where}; pass --receivers{hint}")
     return receivers, occluders, projected, warnings
 
 

@@ -122,6 +122,9 @@ FIELDS = (
     _f("shadows", "bool", True, "", flag=None, off_flag="--no-shadows", pixels=True,
        panel={"name": "Shadows", "description": "Occluders above the water and objects under it cast shadows "
                                                 "in the caustics"}),
+    _f("reflections", "bool", True, "", flag=None, off_flag="--no-reflections", pixels=True, stage="roles",
+       panel={"name": "Reflections", "description": "The light the water mirrors: reflected caustics on receivers "
+                                                    "above the water (walls, hulls, ceilings)"}),
     _f("shadow_tolerance", "float", S_MIN, f"hierarchical shadow culling: drop the beams of water regions "
        f"shadowed more than this fraction (1: never; default {S_MIN})", metavar="S_MIN",
        label="shadow tolerance S_min", low=0.0, high=1.0, pixels=True,
@@ -389,6 +392,7 @@ _OFF_HELP = {
     "keep_going": "stop at the first failed frame (exit code 1)",
     "shadows": "no shadows from occluders above the water or objects under it",
     "previews": "skip the PNG previews beside the EXR files",
+    "reflections": "no reflected caustics: meshes above the water are occluders, not receivers",
     "culling": "cull and clamp every beam on its own (the flat reference) instead of by parent beams",
 }
 

@@ -74,7 +74,7 @@ class CAUSTICS_PT_settings(_Caustics, bpy.types.Panel):
         props = context.scene.caustic_volumes
         layout = _columns(self.layout, props,
                           ("light", "light_scale", "ior", "mode", ("ambient", "Ambient K_a (W/m²)")),
-                          ("normals", "refine", "refine_adaptive"), ("shadows", "shadow_tolerance"),
+                          ("normals", "refine", "refine_adaptive"), ("shadows", "shadow_tolerance", "reflections"),
                           ("preview_strength", "preview_scale"))
         layout.operator("caustics.preview_snapshot", icon="IMAGE_DATA")
 

@@ -66,9 +66,25 @@ def states(wall_scene):
     from addon.pipeline import prepare, setup
     from addon.settings import SceneSettings
 
-    settings = SceneSettings(water="Water", receivers=["Wall"], light="Sun", ior=IOR, normals="mesh")
+    settings = SceneSettings(water="Water", receivers=["Wall"], light="Sun", ior=IOR, normals="mesh",
+                             reflections=False)
     transmitted = prepare(wall_scene.view_layers[0].depsgraph, setup(wall_scene, settings), 1)
+    assert transmitted.reflected is None
     return transmitted, reflected_frame_state(transmitted.scene, mesh=transmitted.mesh)
+
+
+def test_prepare_adds_the_reflected_state_and_draw_uv_sums_both(wall_scene, states):
+    """With reflections on (the default), ``pipeline.prepare`` builds the reflected state and records
+    why, and ``draw_uv`` of the frame state is the transmitted bake plus the reflected one."""
+    from addon.pipeline import draw_uv, prepare, setup
+    from addon.settings import SceneSettings
+
+    settings = SceneSettings(water="Water", receivers=["Wall"], light="Sun", ior=IOR, normals="mesh")
+    state = prepare(wall_scene.view_layers[0].depsgraph, setup(wall_scene, settings), 1)
+    assert state.reflected is not None and state.passes["reflections"].startswith("receivers above the water: Wall")
+    transmitted, reflected = states
+    expected = draw_uv(transmitted, 0, SIZE).image + draw_uv(reflected, 0, SIZE).image
+    assert np.allclose(draw_uv(state, 0, SIZE).image, expected, rtol=1e-12, atol=1e-15)
 
 
 def test_wall_crossing_the_water_gets_both_lights(states):

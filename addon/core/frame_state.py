@@ -59,6 +59,7 @@ class FrameState:
     reach: object = None
     passes: dict = field(default_factory=dict)
     mesh: object = None
+    reflected: object = None  # the ``FrameState`` of the light the water reflects (``core.reflection``), or None
     gpu: object = field(default=None, repr=False, compare=False)
 
     @property
