@@ -15,18 +15,18 @@ modal operator can run it between UI events; ``bake`` runs one to the end, or sp
 frames over worker processes (``settings.workers``).
 """
 
-import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 
 import numpy as np
 
 from . import bake_records
+from .bake_report import VERSION, BakeInterrupted, BakeReport, write_report
 from .core.diagnosis import check_float32_range, fits_float32, unlit_receiver
 from .core.errors import CausticInputError
 from .core.fingerprint import fingerprint
-from .core.image_io import TEMP_PREFIX, png16_counts, write_exr, write_png, write_png16, write_text_atomic
+from .core.image_io import TEMP_PREFIX, png16_counts, write_exr, write_png, write_png16
 from .core.plain_json import plain
 from .core.plan import choose_mode
 from .core.projector import PROJECTOR
@@ -39,49 +39,8 @@ from .test_hooks import pause_at
 
 __all__ = ("BakeInterrupted", "BakeJob", "BakeReport", "BakeSettings", "bake", "bake_frame")
 
-VERSION = "0.2.0"  # part of every frame's fingerprint: a new version redoes resumed frames
 # Per-frame failures a bake records and (with keep_going) goes on after; anything else is a bug.
 FRAME_ERRORS = (CausticInputError, OSError, FloatingPointError, RuntimeError, MemoryError)
-
-
-class BakeInterrupted(Exception):
-    """The bake was interrupted (Ctrl-C) or cancelled; the report says what was done."""
-
-    def __init__(self, report):
-        super().__init__(f"interrupted at frame {report.failed[-1]['frame']}" if report.failed else "interrupted")
-        self.report = report
-
-
-@dataclass
-class BakeReport:
-    """What a bake did; written as bake.json.
-
-    frames: the records of the frames baked (or reused by a resumed run), in frame order;
-    failed: one entry per failed or interrupted frame: frame, error, the files it left;
-    status: ``running``, ``complete``, ``failed`` (some frames failed), ``interrupted``,
-    ``cancelled``; reused: frames a resumed run found complete and did not bake again; notes:
-    choices made for the user (e.g. ``--backend auto``), not warnings; passes: per frame, in its
-    record, what each optional stage did (normals, refinement, shadows) or why it did not run;
-    uv_maps: {receiver: the UV map baked into} (its active UV map); projected: receivers without
-    UVs lit through the projector map (``--projector``; each frame's record has its ``projector``).
-    """
-
-    scene: str
-    settings: dict
-    backend: str
-    water: str = ""
-    light: str = ""
-    receivers: list = field(default_factory=list)
-    frames: list = field(default_factory=list)
-    warnings: list = field(default_factory=list)
-    failed: list = field(default_factory=list)
-    notes: list = field(default_factory=list)
-    uv_maps: dict = field(default_factory=dict)
-    projected: list = field(default_factory=list)
-    status: str = "running"
-    reused: list = field(default_factory=list)
-    gpu: str = ""
-    version: str = VERSION
 
 
 class BakeJob:
@@ -326,11 +285,11 @@ def bake(context, settings, log=print, progress=None, report_path=None):
     (``workers.bake_in_workers``). Raises ``CausticInputError`` for bad input found before
     any frame, ``BakeInterrupted`` on Ctrl-C. The scene's current frame is restored afterwards.
     """
+    job = BakeJob(context, settings, log, progress, report_path).start()
     if settings.workers > 1:
         from .workers import bake_in_workers
 
-        return bake_in_workers(context, settings, log, progress)
-    job = BakeJob(context, settings, log, progress, report_path).start()
+        return bake_in_workers(job, progress)
     return job.finish()
 
 
@@ -352,12 +311,6 @@ def link_or_copy(source, target):
 
         shutil.copyfile(source, temporary)
     os.replace(temporary, target)
-
-
-def write_report(path, report):
-    """Write ``report`` as JSON at ``path`` (atomically)."""
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    write_text_atomic(path, json.dumps(asdict(report), indent=2))
 
 
 def frame_fingerprint(data, settings, backend, folders):

@@ -18,9 +18,9 @@ import time
 import numpy as np
 
 from . import bake_records
+from .bake_report import BakeInterrupted, write_report
 from .core.errors import CausticInputError
 from .core.frame_spec import frame_spec
-from .settings import check_bake
 from .settings_schema import to_argv
 
 WORKER_DIR = os.path.join(".caustic_volumes", "workers")
@@ -55,22 +55,20 @@ def worker_arguments(settings, blend, frames):
             *to_argv(settings, skip=("frames",)), "--chunk-report"]
 
 
-def bake_in_workers(context, settings, log=print, progress=None):
-    """Bake ``settings.frames`` in ``settings.workers`` processes; returns the merged ``BakeReport``.
+def bake_in_workers(job, progress=None):
+    """Bake the frames of a started ``bake.BakeJob`` (its settings and scene checked, its report
+    begun) in ``settings.workers`` processes instead of this one; returns the merged ``BakeReport``.
 
     The .blend file on disk is what the workers open (save first in the UI). Raises
-    ``CausticInputError`` for bad input (checked here before any worker starts, and any a
-    worker finds), ``BakeInterrupted`` when interrupted.
+    ``CausticInputError`` for bad input (any a worker finds), ``BakeInterrupted`` when interrupted.
     """
-    from .bake import BakeInterrupted, BakeJob
     from .scene import blend_filepath
 
-    check_bake(settings)
+    settings, log = job.settings, job.log
+    job.stop_without_baking()
     blend = blend_filepath()
     if not blend:
         raise CausticInputError("bake with workers needs a saved .blend file: the workers open it")
-    job = BakeJob(context, settings, log).start()  # checks roles and names, resolves the backend
-    job.stop_without_baking()
     shares = split_frames(settings.frames, min(settings.workers, len(settings.frames)))
     exe = blender_executable()
     started = time.time()
@@ -96,7 +94,6 @@ def bake_in_workers(context, settings, log=print, progress=None):
             process.wait()
     codes = [p.wait() for p in processes]
     report = _merge(job.report, settings, shares, started)
-    from .bake import write_report
 
     if interrupted or EXIT_INTERRUPTED in codes or -2 in codes:
         report.status = "interrupted"

@@ -1,80 +1,31 @@
 """GPU backend on Blender's ``gpu`` module: G-buffer, beam volumes, UV gather, composite.
 
 Nothing here creates GPU objects at import or register time; every pass builds its
-shaders lazily on first use (``resources``).
+shaders lazily on first use (``resources``). ``status``: whether the gpu module draws here;
+``passes``: the shared pass objects.
 """
 
-import functools
+from . import passes
+from .status import SOFTWARE_RENDERERS, GPUUnavailable, choose_backend, gpu_status, require_gpu
 
-
-class GPUUnavailable(RuntimeError):
-    """Blender's ``gpu`` module cannot draw here (e.g. Blender < 5.2 in background mode)."""
-
-
-@functools.cache
-def gpu_status():
-    """``(True, renderer)`` when the gpu module can draw here, else ``(False, reason)``."""
-    try:
-        import bpy
-        import gpu
-    except ImportError as error:
-        return False, f"no gpu module ({error})"
-    try:
-        if bpy.app.background and hasattr(gpu, "init"):
-            gpu.init()
-        gpu.types.GPUTexture((1, 1), format="RGBA32F")
-        return True, gpu.platform.renderer_get()
-    except (SystemError, RuntimeError) as error:
-        return False, str(error)
-
-
-SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "software", "swiftshader", "lavapipe")
-
-
-def choose_backend(requested):
-    """(backend, note) for a requested ``auto``, ``gpu`` or ``cpu``: ``auto`` is the GPU where a
-    hardware GPU can draw and the CPU elsewhere (a software rasteriser such as Mesa's llvmpipe
-    runs the vectorised CPU kernels faster); ``gpu`` falls back to the CPU where nothing draws.
-    note: why, for bake.json ('' when the request was taken as it is)."""
-    if requested == "cpu":
-        return "cpu", ""
-    ok, detail = gpu_status()
-    if not ok:
-        return "cpu", f"the GPU backend is unavailable ({detail}); baked on the CPU"
-    if requested == "auto" and any(name in detail.lower() for name in SOFTWARE_RENDERERS):
-        return "cpu", f"auto: the only GPU is the software renderer {detail}, slower than the CPU kernels"
-    return "gpu", "" if requested == "gpu" else f"auto: the GPU ({detail})"
-
-
-def require_gpu():
-    """Raise ``GPUUnavailable`` with the reason when the gpu module cannot draw."""
-    ok, detail = gpu_status()
-    if not ok:
-        raise GPUUnavailable(f"Blender's gpu module is unavailable here: {detail} "
-                             "(background mode needs Blender 5.2 or newer)")
-    return detail
-
-
-_passes = {}
+__all__ = ("SOFTWARE_RENDERERS", "GPUUnavailable", "choose_backend", "free", "gpu_status", "require_gpu", "shared")
 
 
 def shared(kind):
     """The process-wide pass object of ``kind`` (``screen``: ``ScreenRenderer``, ``uv_gbuffer``:
     ``UVGBufferPass``, ``gather``: ``GatherPass``, ``footprints``: ``FootprintSplat``), created on
     first use; its render targets persist between calls until ``free``."""
-    if kind not in _passes:
-        if kind == "screen":
-            from .screen import ScreenRenderer as make
-        elif kind == "uv_gbuffer":
-            from .uv_gbuffer import UVGBufferPass as make
-        elif kind == "gather":
-            from .gather import GatherPass as make
-        elif kind == "footprints":
-            from .footprints_gpu import FootprintSplat as make
-        else:
-            raise KeyError(f"no GPU pass {kind!r}")
-        _passes[kind] = make()
-    return _passes[kind]
+    if kind == "screen":
+        from .screen import ScreenRenderer as make
+    elif kind == "uv_gbuffer":
+        from .uv_gbuffer import UVGBufferPass as make
+    elif kind == "gather":
+        from .gather import GatherPass as make
+    elif kind == "footprints":
+        from .footprints_gpu import FootprintSplat as make
+    else:
+        raise KeyError(f"no GPU pass {kind!r}")
+    return passes.shared(kind, make)
 
 
 def free():
@@ -82,9 +33,6 @@ def free():
     on unregister and when another file is loaded. Safe to call when none were made."""
     from . import resources, shaders
 
-    for item in _passes.values():
-        if hasattr(item, "free"):
-            item.free()
-    _passes.clear()
+    passes.free_passes()
     shaders.free()
     resources.free()

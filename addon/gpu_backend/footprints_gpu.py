@@ -17,9 +17,11 @@ import numpy as np
 from ..core.beam_layout import glsl_defines, glsl_source, texture_rows
 from ..core.footprints import MIN_FACING, candidate_pairs, receiver_planes, texel_means
 from ..core.shadows import reach_bias
-from . import require_gpu, resources, shaders
+from . import resources, shaders
 from .frame_gpu import frame_gpu
 from .packing import INT_BASE, LIST_WIDTH
+from .passes import shared
+from .status import require_gpu
 
 TRI_TEXELS = 5
 TRI_TEX_WIDTH = 4095  # 5 × 819: a triangle never straddles two rows
@@ -43,13 +45,11 @@ def integrate_texels_gpu(beams, uv, positions, normals, width, height, pair_budg
     if state is None:
         state = FrameState.for_beams(beams)
     planes = receiver_planes(uv, positions, normals, width, height)
-    from . import shared
-
     shadow = None
     if receiver is not None and state.reach is not None:
         shadow = (float(receiver), reach_bias(positions))
-    flux, pairs = shared("footprints").run(frame_gpu(state).beam_chunks(), beams, planes, width, height, pair_budget,
-                                           shadow)
+    splat = shared("footprints", FootprintSplat)
+    flux, pairs = splat.run(frame_gpu(state).beam_chunks(), beams, planes, width, height, pair_budget, shadow)
     return texel_means(planes, flux, width, height, pairs)
 
 
