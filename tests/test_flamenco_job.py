@@ -28,10 +28,11 @@ BLENDFILE = "/farm/shots/pool 'v2' \"final\" $HOME;rm -rf x.blend"
 OUT = "/farm/caustics/pool bakes"
 
 
-def compile_job(settings, expect_error=False):
-    """Tasks authored by compileJob for these job settings (the job type's defaults fill the rest)."""
+def compile_job(settings, expect_error=False, job_type=JOB_TYPE):
+    """Tasks authored by compileJob for exactly these job settings (the harness, like Flamenco's
+    Manager, fills in no default: the job type must apply its own)."""
     job = json.dumps({"name": "test", "settings": settings})
-    result = subprocess.run([NODE, str(HARNESS), str(JOB_TYPE), "/dev/stdin"], input=job, check=False,
+    result = subprocess.run([NODE, str(HARNESS), str(job_type), "/dev/stdin"], input=job, check=False,
                             capture_output=True, text=True, timeout=60)
     output = json.loads(result.stdout) if result.stdout.strip() else {}
     if expect_error:
@@ -117,22 +118,46 @@ def test_worker_command_lines_are_exact():
     options = ["--resolution", "256", "--samples", "3", "--backend", "cpu", "--mode", "intensity", "--ior", "1.5",
                "--water", "Water 'A'", "--receivers", "Pool Floor,Wall;East", "--light", "Sun $1", "--no-previews",
                "--stop-on-error", "--label", "two words", 'q"uote']
-    head = ["/opt/blender 5.2/blender", "-b", "-y", "-b", BLENDFILE, "--command", "caustic_volumes", "bake", BLENDFILE]
-    assert [worker_argv(c, variables) for t in tasks for c in t["commands"]] == [
+    # Flamenco's default blenderArgs give the one -b; the bake opens the file it is given, once.
+    head = ["/opt/blender 5.2/blender", "-b", "-y", "--command", "caustic_volumes", "bake", BLENDFILE]
+    argvs = [worker_argv(c, variables) for t in tasks for c in t["commands"]]
+    assert argvs == [
         [*head, "--frames", "1,2", "--out", OUT, *options, "--chunk-report"],
         [*head, "--frames", "3", "--out", OUT, *options, "--chunk-report"],
         [*head, "--frames", "1-3", "--out", OUT, *options, "--resume"],
     ]
+    assert all(argv.count("-b") == 1 and argv.count(BLENDFILE) == 1 for argv in argvs)
 
 
 @needs_node
 def test_defaults_leave_roles_and_ior_to_the_scene():
-    """With only the required settings: the job type's defaults, and no --ior/--water/--receivers/--light."""
+    """With only the required settings (nothing else submitted, as a job from Flamenco's web API or
+    another client may be): the job type applies its own defaults (chunks of 8 frames, 512² texels,
+    1 sample, auto backend and mode, previews on) and passes no --ior/--water/--receivers/--light."""
     tasks = compile_job({"frames": "1-20", "bake_output": OUT, "blendfile": "/a.blend"})["tasks"]
     assert [t["name"] for t in tasks] == ["bake-1-8", "bake-9-16", "bake-17-20", "finish"]
-    args = tasks[0]["commands"][0]["parameters"]["args"]
-    assert args[args.index("--out") + 2:] == ["--resolution", "512", "--samples", "1", "--backend", "auto",
-                                              "--mode", "auto", "--chunk-report"]
+    for task in tasks:
+        args = task["commands"][0]["parameters"]["args"]
+        assert args[args.index("--out") + 2:-1] == ["--resolution", "512", "--samples", "1", "--backend", "auto",
+                                                    "--mode", "auto"]
+        assert "undefined" not in json.dumps(task)
+
+
+@needs_node
+def test_harness_fills_no_defaults_like_the_manager(tmp_path):
+    """The stand-in gives a job script exactly the submitted settings: a script that reads a
+    setting it was not sent gets undefined, and Flamenco's chunker refuses it with the Manager's
+    own message (``invalid chunk size, must be positive number: 0``)."""
+    script = tmp_path / "bare_job.js"
+    script.write_text("""const JOB_TYPE = {label: "bare", settings: [{key: "chunk_size", type: "int32", default: 8}]};
+function compileJob(job) {
+    const task = author.Task(`keys ${Object.keys(job.settings).sort().join(",")}`, "misc");
+    job.addTask(task);
+    frameChunker(job.settings.frames, job.settings.chunk_size);
+}
+""")
+    error = compile_job({"frames": "1-4"}, expect_error=True, job_type=script)
+    assert error == "invalid chunk size, must be positive number: 0"
 
 
 @needs_node
@@ -141,10 +166,14 @@ def test_defaults_leave_roles_and_ior_to_the_scene():
     ({"frames": "1-4", "chunk_size": 0}, "invalid chunk size"),
     ({"frames": ""}, "empty range"),
     ({"frames": "1-4", "bake_output": ""}, "no bake_output"),
+    ({"frames": "1-4", "blendfile": ""}, "no blendfile"),
+    ({"frames": None}, "has no frames setting"),
 ])
 def test_bad_jobs_are_refused(settings, message):
-    """Flamenco's chunker refuses negative frames and chunk sizes < 1; an empty output folder is refused."""
-    error = compile_job({"bake_output": OUT, "blendfile": "/a.blend", **settings}, expect_error=True)
+    """Flamenco's chunker refuses negative frames and chunk sizes < 1; an empty output folder or
+    blend file, or a job without frames, is refused."""
+    job = {k: v for k, v in {"bake_output": OUT, "blendfile": "/a.blend", **settings}.items() if v is not None}
+    error = compile_job(job, expect_error=True)
     assert message in error
 
 

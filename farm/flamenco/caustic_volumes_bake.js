@@ -3,7 +3,9 @@
 // Flamenco 3 job type "caustic-volumes-bake": bakes Caustic Volumes irradiance textures on a farm.
 // Install: copy this file into the `scripts` folder beside the flamenco-manager executable
 // (see farm/README.md). One task per chunk of frames runs
-//   {blender} {blenderArgs} -b BLENDFILE --command caustic_volumes bake BLENDFILE --frames CHUNK --out OUT --chunk-report …
+//   {blender} {blenderArgs} --command caustic_volumes bake BLENDFILE --frames CHUNK --out OUT --chunk-report …
+// ({blenderArgs} is the Manager's, "-b -y" by default; the bake opens BLENDFILE itself, so the
+// command's own blendfile parameter is empty: Blender does not load the file a second time)
 // (every chunk writes its images and per-frame records into OUT, its own report under
 // OUT/.caustic_volumes/workers/), and a last task, after all of them, runs the same bake over
 // every frame with --resume: it checks each frame's record and files, bakes again any frame
@@ -56,10 +58,30 @@ const JOB_TYPE = {
     ],
 };
 
+// The Manager passes the settings as submitted and fills in no defaults (the Blender add-on does,
+// other clients may not): every setting this script reads gets the job type's default here.
+function withDefaults(given) {
+    const settings = Object.assign({}, given);
+    for (const setting of JOB_TYPE.settings) {
+        if ((settings[setting.key] === undefined || settings[setting.key] === null) && "default" in setting) {
+            settings[setting.key] = setting.default;
+        }
+    }
+    for (const setting of JOB_TYPE.settings) {
+        if (setting.required && (settings[setting.key] === undefined || settings[setting.key] === null)) {
+            throw `the job has no ${setting.key} setting`;
+        }
+    }
+    return settings;
+}
+
 function compileJob(job) {
-    const settings = job.settings;
+    const settings = withDefaults(job.settings || {});
     if (!settings.bake_output) {
         throw "no bake_output folder given";
+    }
+    if (!settings.blendfile) {
+        throw "no blendfile given";
     }
     const options = bakeOptions(settings);
     const bakeTasks = [];
@@ -83,9 +105,9 @@ function compileJob(job) {
 function bakeCommand(settings, frames, options) {
     return author.Command("blender-render", {
         exe: "{blender}",
-        exeArgs: "{blenderArgs}",
-        argsBefore: ["-b"],
-        blendfile: settings.blendfile,
+        exeArgs: "{blenderArgs}",  // the Manager's Blender arguments ("-b -y" by default)
+        argsBefore: [],
+        blendfile: "",  // empty: not loaded before the command (the bake opens the file it is given)
         args: ["--command", "caustic_volumes", "bake", settings.blendfile,
                "--frames", frames, "--out", settings.bake_output, ...options],
     });

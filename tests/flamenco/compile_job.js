@@ -4,8 +4,9 @@
 //
 //   node compile_job.js JOB_TYPE.js JOB.json
 //
-// JOB.json: {"name": ..., "settings": {...}}; settings missing from it get the job type's
-// defaults, as the Flamenco add-on fills them in before submitting. Output:
+// JOB.json: {"name": ..., "settings": {...}}, passed to compileJob as they are: like Flamenco's
+// Manager, this fills in none of the job type's defaults (a setting missing from the job is
+// undefined in the script). Output:
 //   {"jobType": {...}, "tasks": [{"name", "type", "commands": [{"name", "parameters"}], "dependencies": [names]}]}
 // A script that throws prints {"error": message} and exits 1.
 "use strict";
@@ -38,6 +39,8 @@ const author = {
 function frameChunker(frameRange, chunkSize) {
     frameRange = `${frameRange}`.trim();
     if (!frameRange) throw new Error(`invalid range "${frameRange}": empty range`);
+    // goja converts the argument to an int like ToInteger: undefined and NaN become 0.
+    chunkSize = Math.trunc(Number(chunkSize)) || 0;
     if (!(chunkSize >= 1)) throw new Error(`invalid chunk size, must be positive number: ${chunkSize}`);
     const frames = explode(frameRange);
     if (!frames.length) throw new Error(`invalid range "${frameRange}": empty range`);
@@ -147,11 +150,7 @@ function main([scriptFile, jobFile]) {
     vm.runInContext(fs.readFileSync(scriptFile, "utf8"), context, { filename: scriptFile });
     const jobType = vm.runInContext("JOB_TYPE", context);
     const given = JSON.parse(fs.readFileSync(jobFile, "utf8"));
-    const settings = {};
-    for (const setting of jobType.settings) {
-        if ("default" in setting) settings[setting.key] = setting.default;
-    }
-    Object.assign(settings, given.settings);
+    const settings = Object.assign({}, given.settings);
     const tasks = [];
     const job = {
         name: given.name || "job", settings, metadata: {}, created: new Date(0),
