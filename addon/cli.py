@@ -130,9 +130,11 @@ def _bake(args):
     line.close()
     baked = [f for f in report.frames if not f.get("reused")]
     seconds = [f["seconds"] for f in baked]
+    parts = [f"{len(report.receivers)} receiver(s) ({', '.join(report.receivers)})"] if report.receivers else []
+    if report.projected:
+        parts.append(f"{len(report.projected)} through the projector map ({', '.join(report.projected)})")
     print(one_line(f"caustic_volumes: baked on the {report.backend.upper()}{f' ({report.gpu})' if report.gpu else ''}: "
-                   f"{len(baked)} frame(s) of {len(report.receivers)} receiver(s) "
-                   f"({', '.join(report.receivers)}) lit by {report.light} through {report.water}"
+                   f"{len(baked)} frame(s) of {' and '.join(parts)} lit by {report.light} through {report.water}"
                    f"{f', {len(report.reused)} frame(s) already complete' if report.reused else ''}; "
                    f"{sum(seconds) / max(len(seconds), 1):.2f} s per frame; output in {settings.out_dir}"))
     if report.failed:

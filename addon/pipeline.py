@@ -56,7 +56,8 @@ def read_frame(depsgraph, scene_setup):
     if settings.light_scale != 1.0:
         data.light = replace(data.light, strength=data.light.strength * settings.light_scale)
     if data.projected:
-        plane, data.projection = projector_receiver(data.projected, data.light_flat_direction())
+        plane, data.projection = projector_receiver(data.projected, data.light_flat_direction(), water=data.water,
+                                                    light=data.light, ior=data.ior)
         data.receivers.append(plane)
     return data
 

@@ -120,8 +120,6 @@ def test_projector_map_keeps_the_receivers_extent_when_the_light_covers_them():
 
 
 @pytest.mark.blender
-@pytest.mark.xfail(reason="needs bake.py to pass the water, light and IOR to projector_receiver "
-                          "(branch h24's report asks the lead for that one-line change)", strict=False)
 def test_projector_bake_of_a_sea_floor_spends_its_texels_on_the_light(tmp_path):
     """Through the CLI: flat water 4 m wide over a 40 m sea floor without UVs, ``bake --projector``:
     at least 80% of the map's texels are lit (each holds S·cos θᵢ·T, closed-form Fresnel, within

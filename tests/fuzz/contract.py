@@ -21,8 +21,8 @@ def contract_table(readme=README):
     """{outcome: [message fragments]} from the README's input-contract table (its rows'
     backticked fragments in the last column), so the fuzz test keeps the table true."""
     text = Path(readme).read_text(encoding="utf-8")
-    section = text[text.index("## Input contract"):]
-    section = section[:section.index("\n## ", 3)]
+    section = text[text.index("The input contract."):]
+    section = section[:section.index("\n## ")]
     table = {}
     for line in section.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")] if line.startswith("| ") else []
