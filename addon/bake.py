@@ -358,7 +358,7 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         if peak <= 0.0:
             samples = None if receiver.name in unlit else baked.samples  # None: not rasterised
             state.warnings.append(unlit_receiver(state.scene, state.beams, receiver, samples, settings.resolution,
-                                                 settings.integration))
+                                                 settings.integration, settings.reflections))
         folder = os.path.join(settings.out_dir, folders[receiver.name])
         os.makedirs(folder, exist_ok=True)
         path = os.path.join(folder, f"{frame:04d}.exr")

@@ -75,7 +75,7 @@ def prepare(depsgraph, scene_setup, frame, previous=None, data=None):
         data = read_frame(depsgraph, scene_setup)
     state = build_frame_state(data, options, frame, previous)
     check_beam_range(state.beams, data.light_name, float(data.light.strength))
-    state.warnings.extend(frame_warnings(data, state.beams))
+    state.warnings.extend(frame_warnings(data, state.beams, scene_setup.settings.reflections))
     run, why = reflections_plan(data, scene_setup.settings.reflections)
     state.passes["reflections"] = why
     if run:

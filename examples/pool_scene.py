@@ -157,7 +157,8 @@ def _add_pool_objects(scene, grid, collection):
 
 def build(grid=120):
     """A new empty file holding only the demo pool (frames 1–48); returns its scene."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    # read_homefile, not read_factory_settings: that would disable the extension and its Caustic Roles.
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, 48
     add_pool(scene, grid)

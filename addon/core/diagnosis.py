@@ -33,9 +33,10 @@ def water_tilt(space):
     return math.degrees(math.acos(min(1.0, abs(float(np.asarray(space.rotation)[2, 2])))))
 
 
-def frame_warnings(data, beams):
+def frame_warnings(data, beams, reflections=False):
     """Warnings about one frame (``SceneData`` and its ``BeamSet``): why no light enters the
-    water when there are no beams, and receivers that lie wholly above the water."""
+    water when there are no beams, and receivers that lie wholly above the water (unless
+    ``reflections``: the light the water reflects is what they get)."""
     warnings = []
     tilt = water_tilt(data.space)
     if tilt > MAX_TILT and not degenerate_triangles(data.water.vertices, data.water.triangles).all():
@@ -46,7 +47,7 @@ def frame_warnings(data, beams):
         if reason is not None:  # else light enters, and no beam reaches a receiver (or occluders shadow it)
             warnings.append(reason)
     top = float(data.water.vertices[:, 2].max())
-    for receiver in data.receivers:
+    for receiver in () if reflections else data.receivers:
         lowest = float(receiver.positions[..., 2].min())
         if lowest >= top:
             warnings.append(f"{receiver.name}: it lies wholly above the water ({lowest - top:.3g} m above its "
@@ -94,10 +95,10 @@ def no_light_reason(data):
     return None
 
 
-def unlit_receiver(data, beams, receiver, samples, resolution, integration):
+def unlit_receiver(data, beams, receiver, samples, resolution, integration, reflections=False):
     """Why ``receiver`` (a ``ReceiverMesh`` of ``data``) baked to all zero at ``samples``
     surface points (or texels with surface, ``integration`` exact; None: not rasterised) of a
-    ``resolution``² image: one warning naming it."""
+    ``resolution``² image, ``reflections`` on or off: one warning naming it."""
     prefix = f"{receiver.name}: its bake is all zero:"
     if samples == 0:
         what = "texel centre" if integration == "points" else "texel"
@@ -106,6 +107,9 @@ def unlit_receiver(data, beams, receiver, samples, resolution, integration):
     if no_light_reason(data) is not None:
         return f"{prefix} no light enters the water at this frame"
     if float(receiver.positions[..., 2].min()) >= float(data.water.vertices[:, 2].max()):
+        if reflections:
+            return (f"{prefix} it lies wholly above the water and no light reflected by {data.water.name} reaches "
+                    "it (it faces away from the water, lies outside the reflected light, or occluders shadow it)")
         return f"{prefix} it lies wholly above the water"
     return (f"{prefix} no beam refracted by {data.water.name} reaches it (it lies outside the refracted light, "
             "faces away from it, or occluders shadow it)")
