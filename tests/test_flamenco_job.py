@@ -186,7 +186,7 @@ def test_bake_arguments_parse_with_the_bake_command():
     from addon.settings import parse_frame_spec
 
     tasks = compile_job({"frames": "1-9", "chunk_size": 4, "bake_output": OUT, "blendfile": BLENDFILE,
-                         "ior": 1.34, "receivers": "A,B", "previews": False})["tasks"]
+                         "ior": 1.34, "receivers": "A,B", "previews": False, "scene": "Shot 2"})["tasks"]
     parsed = []
     for task in tasks:
         args = task["commands"][0]["parameters"]["args"]
@@ -194,8 +194,8 @@ def test_bake_arguments_parse_with_the_bake_command():
         parsed.append(build_parser().parse_args(args[2:]))
     assert [parse_frame_spec(p.frames) for p in parsed] == [(1, 2, 3, 4), (5, 6, 7, 8), (9,), tuple(range(1, 10))]
     assert [p.chunk_report for p in parsed] == [True, True, True, False] and parsed[-1].resume
-    assert all(p.scene == BLENDFILE and p.ior == 1.34 and p.receivers == ["A", "B"] and not p.previews
-               for p in parsed)
+    assert all(p.blend == BLENDFILE and p.scene == "Shot 2" and p.ior == 1.34 and p.receivers == ["A", "B"]
+               and not p.previews for p in parsed)
 
 
 @needs_node

@@ -34,9 +34,11 @@ const JOB_TYPE = {
         { key: "samples", type: "int32", default: 1, propargs: { min: 1, max: 16 },
           eval: "C.scene.caustic_volumes.samples", visible: "submission",
           description: "Average N×N points per texel" },
-        { key: "ior", type: "float", default: 0.0, propargs: { min: 0.0, max: 3.0 },
-          eval: "C.scene.caustic_volumes.ior", visible: "submission",
-          description: "Water IOR (0: the scene's setting)" },
+        { key: "scene", type: "string", default: "", eval: "C.scene.name", visible: "submission",
+          evalInfo: { showLinkButton: true, description: "The scene being submitted" },
+          description: "Scene of the blend file to bake (empty: the file's active scene)" },
+        { key: "ior", type: "float", default: 0.0, propargs: { min: 0.0, max: 3.0 }, visible: "submission",
+          description: "Water IOR (0: the water material's IOR, else the scene's Water IOR setting)" },
         { key: "backend", type: "string", choices: ["auto", "gpu", "cpu"], default: "auto", visible: "submission",
           description: "auto: the GPU where the worker has a hardware GPU, else the CPU; gpu; or cpu" },
         { key: "mode", type: "string", choices: ["auto", "vector", "intensity"], default: "auto", visible: "submission",
@@ -120,7 +122,7 @@ function bakeOptions(settings) {
     if (settings.ior > 0) {
         options.push("--ior", `${settings.ior}`);
     }
-    for (const key of ["water", "receivers", "light"]) {
+    for (const key of ["scene", "water", "receivers", "light"]) {
         if (settings[key]) {
             options.push(`--${key}`, settings[key]);
         }
