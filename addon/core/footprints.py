@@ -41,7 +41,7 @@ and, on tilted planes, the variation of z across it. Energy stays exact: the flu
 Σ Φ·(kept fraction)·f. bias = ``shadows.reach_bias`` of the receiver's corners.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -53,6 +53,11 @@ MIN_FACING = 1e-3  # rays with n·(s, 1) below this (within ~0.06° of grazing t
 COLLAPSED = 1e-9  # a footprint with |area| ≤ COLLAPSED · (extent)² texel² is a segment (or a point)
 TINY_EXTENT = 1e-6  # texels: footprints smaller than this are points
 MIN_COVERAGE = 1e-9  # texels covered by less than this fraction of their square stay 0
+SPLIT_TOLERANCE = 0.05  # texels: sub-beams on tilted planes until the footprint's edges bend less than this
+MAX_SPLIT = 4  # sub-beams per side at most (16 per pair)
+PAIR_BYTES = 2048  # peak memory per (beam, triangle) pair in flight, bytes (measured ≈ 2 kB)
+MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 200 000 pairs
+HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
 _BETA = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # (b₁, b₂) of the beam's corners
 
 
@@ -64,36 +69,82 @@ class TexelIntegral:
     patch_area: (H·W,) receiver surface inside each texel, m².
     flux: total flux deposited in the image's texels, W (Σ irradiance · patch_area).
     pairs: candidate (beam, triangle) pairs evaluated.
+    stats: what the integration used (``integrate_texels``): pairs, sub_pairs (after splitting
+    beams on tilted planes), split_pairs (pairs split), peak_pairs (most in flight at once),
+    bands (receiver bands), pair_budget, memory_budget_bytes, peak_bytes (peak_pairs ·
+    PAIR_BYTES).
     """
 
     irradiance: np.ndarray
     patch_area: np.ndarray
     flux: float
     pairs: int
+    stats: dict = field(default_factory=dict)
 
 
-def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=200_000, blocked_below=None):
+def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=None, blocked_below=None,
+                     weights=(), tolerance=SPLIT_TOLERANCE, memory_budget=MEMORY_BUDGET, smooth=True):
     """Box-filtered irradiance of ``beams`` on one receiver's UV image (``TexelIntegral``).
 
     uv (T, 3, 2) corner UVs, positions (T, 3, 3) m and normals (T, 3, 3) corner shading
     normals, in the water frame; width × height texels, texel (i, j) the square
-    [i/W, (i+1)/W] × [j/H, (j+1)/H] in UV. pair_budget bounds the (beam, triangle) pairs
-    processed at once (memory ≈ 2 kB per pair). blocked_below: (M, 3) heights (m) aligned
-    with ``beams`` below which each corner's light is blocked on this receiver, or None (no
-    underwater shadows; see the module docstring).
+    [i/W, (i+1)/W] × [j/H, (j+1)/H] in UV. memory_budget (bytes) bounds the (beam, triangle)
+    pairs in flight (``PAIR_BYTES`` each, sub-beams included; pair_budget overrides the count);
+    the receiver's triangles are taken in spatial bands of at most a quarter of that count.
+    blocked_below: (M, 3) heights (m) aligned with ``beams`` below which each corner's light is
+    blocked on this receiver, or None (no underwater shadows; see the module docstring).
+    weights: centroid weights, functions f(``PolygonSites``) → (m,) multiplying each clipped
+    footprint polygon's flux by f at its centroid (exact for f linear over the polygon; smooth-
+    shaded triangles always get ``smooth_shading_weight``). tolerance: sub-beams on tilted
+    planes (``split_counts``, texels); 0: first-order footprints throughout. smooth: False
+    deposits by the facets' flat geometry on smooth-shaded faces too (the method before the
+    smooth-shading weight).
     """
     width, height = int(width), int(height)
+    if pair_budget is None:
+        pair_budget = max(1, int(memory_budget) // PAIR_BYTES)
+    pair_budget = max(1, int(pair_budget))
     planes = receiver_planes(uv, positions, normals, width, height)
+    if not smooth:
+        planes = replace(planes, smooth=np.zeros(len(planes), dtype=bool))
     flux = CoverageAccumulator(width, height)
-    pairs = 0
+    stats = {"pairs": 0, "sub_pairs": 0, "peak_pairs": 0, "bands": 0, "pair_budget": pair_budget,
+             "memory_budget_bytes": pair_budget * PAIR_BYTES, "peak_bytes": 0, "split_pairs": 0}
     shadow = None
     if blocked_below is not None:
         shadow = (np.asarray(blocked_below, dtype=np.float64).reshape(len(beams), 3), reach_bias(positions))
     if len(beams) and len(planes):
-        for beam_idx, tri_idx in candidate_pairs(beams, planes.positions, pair_budget):
-            deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow)
-            pairs += len(beam_idx)
-    return texel_means(planes, flux.result(), width, height, pairs)
+        for band in receiver_bands(planes.positions, max(1, pair_budget // 4)):
+            stats["bands"] += 1
+            for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band], pair_budget):
+                tri_idx = band[tri_idx]
+                done = deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow, weights, tolerance,
+                                     pair_budget, stats)
+                stats["pairs"] += len(beam_idx)
+                stats["sub_pairs"] += done
+    stats["peak_bytes"] = stats["peak_pairs"] * PAIR_BYTES
+    result = texel_means(planes, flux.result(), width, height, stats["pairs"])
+    result.stats = stats
+    return result
+
+
+def receiver_bands(triangles, size):
+    """Rows of ``triangles`` (T, 3, 3) in spatial bands of at most ``size``: all of them in one
+    band (their order kept) when they fit, else slices of their order along the axis of largest
+    extent (then the next), so each band is a compact region of the receiver."""
+    count = len(triangles)
+    if count <= size:
+        yield np.arange(count)
+        return
+    centre = triangles.mean(axis=1)
+    spread = centre.max(axis=0) - centre.min(axis=0)
+    major, minor = np.argsort(spread)[::-1][:2]
+    strips = max(1, round(float(np.sqrt(count / size))))
+    order = np.argsort(centre[:, major], kind="stable")
+    for strip in np.array_split(order, strips):
+        strip = strip[np.argsort(centre[strip, minor], kind="stable")]
+        for first in range(0, len(strip), size):
+            yield np.sort(strip[first:first + size])
 
 
 def texel_means(planes, texel_flux, width, height, pairs=0):
@@ -121,6 +172,8 @@ class ReceiverPlanes:
     affine map X = to_texel·x + texel_origin from the plane to texel units.
     texel_corners: (T', 3, 2) corners in texel units; texel_area: (T',) their signed area,
     texel²; m2_per_texel: (T',) surface area per unit texel area, m².
+    corner_normals: (T', 3, 3) the corners' shading normals; smooth: (T',) True where they
+    differ (a smooth-shaded face; a flat-shaded one has three equal corner normals).
     """
 
     index: np.ndarray
@@ -132,6 +185,8 @@ class ReceiverPlanes:
     texel_corners: np.ndarray
     texel_area: np.ndarray
     m2_per_texel: np.ndarray
+    corner_normals: np.ndarray
+    smooth: np.ndarray
 
     def __len__(self):
         return len(self.index)
@@ -141,7 +196,8 @@ def receiver_planes(uv, positions, normals, width, height):
     """``ReceiverPlanes`` of triangles ``positions`` (T, 3, 3) with ``uv`` (T, 3, 2) on a W×H image."""
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3, 3)
     corners = np.asarray(uv, dtype=np.float64).reshape(-1, 3, 2) * np.array([width, height], dtype=np.float64)
-    shading = np.asarray(normals, dtype=np.float64).reshape(-1, 3, 3).sum(axis=1)
+    corner_normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3, 3)
+    shading = corner_normals.sum(axis=1)
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     cross = np.cross(e1, e2)
     area2 = np.linalg.norm(cross, axis=1)
@@ -153,7 +209,7 @@ def receiver_planes(uv, positions, normals, width, height):
     usable = (area2 > 1e-12 * scale2) & (area2 > 0.0) & (np.abs(texel_area2) > 1e-12) & on_image
     usable &= np.all(np.isfinite(p), axis=(1, 2)) & np.all(np.isfinite(corners), axis=(1, 2))
     index = np.flatnonzero(usable)
-    p, corners, shading = p[index], corners[index], shading[index]
+    p, corners, shading, corner_normals = p[index], corners[index], shading[index], corner_normals[index]
     e1, e2, cross, area2 = e1[index], e2[index], cross[index], area2[index]
     x1, x2, texel_area2 = x1[index], x2[index], texel_area2[index]
 
@@ -172,43 +228,96 @@ def receiver_planes(uv, positions, normals, width, height):
     to_texel = np.einsum("tij,tjk,tkl->til", texel_edges, inverse, basis)
     origin = corners[:, 0] - np.einsum("tij,tj->ti", to_texel, p[:, 0])
     return ReceiverPlanes(index, p, normal, np.sum(normal * p[:, 0], axis=1), to_texel, origin,
-                          corners, 0.5 * texel_area2, area2 / np.abs(texel_area2))
+                          corners, 0.5 * texel_area2, area2 / np.abs(texel_area2), corner_normals,
+                          ~np.all(corner_normals == corner_normals[:, :1], axis=(1, 2)))
 
 
-def deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow=None):
+def deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow=None, weights=(), tolerance=SPLIT_TOLERANCE,
+                  pair_budget=None, stats=None):
     """Add the flux of beams ``beam_idx`` landing on triangles ``tri_idx`` (pairs, (n,)) into
     the ``CoverageAccumulator`` ``flux``, per unit light colour (W per texel). ``shadow``:
-    (blocked_below (M, 3) m, bias m) or None: each pair's flux times its ``lit_factor``."""
+    (blocked_below (M, 3) m, bias m) or None: each pair's flux times its ``lit_factor``.
+    ``weights``: centroid weights (see ``integrate_texels``); smooth-shaded triangles always get
+    ``smooth_shading_weight``. ``tolerance``: sub-beams on tilted planes (``split_counts``); 0 or
+    None: never split; split pairs go in chunks of at most ``pair_budget`` sub-beams (default:
+    as many as there are pairs). ``stats``: a dict whose peak_pairs and split_pairs are updated.
+    Returns the (sub-)beam, triangle pairs deposited."""
+    counts = np.ones(len(beam_idx), dtype=np.int64)
+    if tolerance:
+        counts = split_counts(beams, planes, beam_idx, tri_idx, tolerance)
+    plain = counts == 1
+    budget = max(int(pair_budget or len(beam_idx)), 1)
+    peak = len(beam_idx)
+    _deposit_beams(beams, planes, beam_idx[plain], tri_idx[plain], None, flux, shadow, weights)
+    done = int(plain.sum())
+    for n in np.unique(counts[~plain]):
+        sub = sub_triangles(int(n))  # (n², 3, 2)
+        every = np.flatnonzero(counts == n)
+        step = max(1, budget // len(sub))
+        for first in range(0, len(every), step):
+            rows = every[first:first + step]
+            owner = np.repeat(rows, len(sub))
+            corners = np.tile(sub, (len(rows), 1, 1))
+            _deposit_beams(beams, planes, beam_idx[owner], tri_idx[owner], corners, flux, shadow, weights)
+            done += len(owner)
+            peak = max(peak, len(owner))
+    if stats is not None:
+        stats["peak_pairs"] = max(stats.get("peak_pairs", 0), peak)
+        stats["split_pairs"] = stats.get("split_pairs", 0) + int((~plain).sum())
+    return done
+
+
+def _deposit_beams(beams, planes, beam_idx, tri_idx, sub, flux, shadow, weights):
+    """``deposit_pairs`` for the (sub-)beams with corners ``sub`` (n, 3, 2) in their beam's β
+    (None: the whole beams); a sub-beam carries its share 2·|sub| of the beam's flux, and its
+    rays are the beam's (o, s linear in β), so nothing is approximated but the footprint's
+    straight edges and uniform density on the smaller triangle."""
+    if not len(beam_idx):
+        return
     normal, offset = planes.normal[tri_idx], planes.offset[tri_idx]
-    o, s = beams.offset[beam_idx], beams.slope[beam_idx]  # (n, 3, 2): q_k(z) = o_k + z·s_k
+    o, s, top = beams.offset[beam_idx], beams.slope[beam_idx], beams.top[beam_idx]  # (n, 3, 2): q_k(z) = o_k + z·s_k
     rise = _dot2(s, normal) + normal[:, None, 2]  # n·(s_k, 1) > 0: the ray meets the plane's front
     facing = rise - MIN_FACING
-    above = _dot(beams.top[beam_idx], normal) - offset[:, None]  # ≥ 0: the water point is in front
-    some = (fold(np.maximum, facing) >= 0.0) & (fold(np.maximum, above) >= 0.0)
-    whole = (fold(np.minimum, facing) >= 0.0) & (fold(np.minimum, above) >= 0.0)
+    above = _dot(top, normal) - offset[:, None]  # ≥ 0: the water point is in front
     power = beams.power[beam_idx]
+    corners = _BETA if sub is None else sub
+    if sub is None:
+        o_k, s_k, rise_k, facing_k, above_k = o, s, rise, facing, above
+    else:  # the sub-beams' corner rays (everything is linear in β)
+        o_k, s_k = _linear_in_beta(o, sub), _linear_in_beta(s, sub)
+        rise_k, facing_k, above_k = (_linear_in_beta(v, sub) for v in (rise, facing, above))
+        power = power * np.abs(2.0 * polygon_areas(sub))
+    some = (fold(np.maximum, facing_k) >= 0.0) & (fold(np.maximum, above_k) >= 0.0)
+    whole = (fold(np.minimum, facing_k) >= 0.0) & (fold(np.minimum, above_k) >= 0.0)
+    weigh = _Weights.make(beams, planes, beam_idx, tri_idx, s, weights)
 
     # Whole beams: the footprint is the triangle of the three corner rays' hits.
     rows = np.flatnonzero(whole)
-    hits = _hits(o[rows], s[rows], normal[rows], offset[rows], rise[rows])
+    hits = _hits(o_k[rows], s_k[rows], normal[rows], offset[rows], rise_k[rows])
+    beta = np.broadcast_to(corners, (len(power), 3, 2))
     if shadow is not None:
         power = power.copy()
-        power[rows] *= lit_factor(_BETA, hits[..., 2], shadow[0][beam_idx[rows]], shadow[1])
+        power[rows] *= lit_factor(beta[rows], hits[..., 2], shadow[0][beam_idx[rows]], shadow[1])
     texel = _to_texel(planes, tri_idx[rows], hits)
     sides = _edge_values(planes, tri_idx[rows], texel)  # (n, 3 edges, 3 corners)
     nearest = fold(np.minimum, fold(np.minimum, sides))
     farthest = fold(np.maximum, np.moveaxis(sides, 2, 1))  # (n, 3 edges): the corner deepest inside each
     inside = nearest >= 0.0
     straddle = ~inside & (fold(np.minimum, farthest) >= 0.0)  # else wholly outside an edge
-    _deposit(planes, tri_idx[rows[inside]], texel[inside], texel[inside], power[rows[inside]], flux)
+    if weigh is not None:
+        weigh.set_beta(rows, beta[rows])
+    part = rows[inside]
+    _deposit(planes, tri_idx[part], texel[inside], texel[inside], power[part], flux,
+             None if sub is None else beta[part], _take(weigh, part))
     rows, texel = rows[straddle], texel[straddle]
-    _deposit(planes, tri_idx[rows], texel, _clip_to_triangle(planes, tri_idx[rows], texel), power[rows], flux)
+    _deposit(planes, tri_idx[rows], texel, _clip_to_triangle(planes, tri_idx[rows], texel), power[rows], flux,
+             None if sub is None else beta[rows], _take(weigh, rows))
 
     # Beams cut by the plane's horizon or by the plane itself: clip in β, map, clip.
     rows = np.flatnonzero(some & ~whole)
     if not len(rows):
         return
-    beta = np.broadcast_to(_BETA, (len(rows), 3, 2))
+    beta = beta[rows]
     for values in (facing[rows], above[rows]):
         beta = clip_polygons(beta, _linear_in_beta(values, beta))
     kept = np.maximum(2.0 * polygon_areas(beta), 0.0)  # fraction of the beam's (b₁, b₂) triangle (area ½)
@@ -217,8 +326,164 @@ def deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow=None):
     if shadow is not None:
         kept = kept * lit_factor(beta, hits[..., 2], shadow[0][beam_idx[rows]], shadow[1])
     texel = _to_texel(planes, tri_idx[rows], hits)
-    _deposit(planes, tri_idx[rows], texel, _clip_to_triangle(planes, tri_idx[rows], texel), power[rows] * kept, flux,
-             beta)
+    if weigh is not None:
+        weigh.set_beta(rows, beta)
+    _deposit(planes, tri_idx[rows], texel, _clip_to_triangle(planes, tri_idx[rows], texel),
+             beams.power[beam_idx[rows]] * kept, flux, beta, _take(weigh, rows))
+
+
+def sub_triangles(n):
+    """The n² congruent triangles (n², 3, 2) tiling the β triangle (0,0), (1,0), (0,1), each
+    counter-clockwise like it."""
+    out = []
+    for i in range(n):
+        for j in range(n - i):
+            a, b, c = (i, j), (i + 1, j), (i, j + 1)
+            out.append([a, b, c])
+            if j < n - i - 1:
+                out.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+    return np.asarray(out, dtype=np.float64) / n
+
+
+def split_counts(beams, planes, beam_idx, tri_idx, tolerance=SPLIT_TOLERANCE):
+    """(n,) sub-beams per side for each pair: 1 on horizontal planes (footprints exact there),
+    else the smallest k ≤ ``MAX_SPLIT`` with δ/k² ≤ tolerance, δ the largest distance (texels)
+    between where an edge's middle ray meets the plane and the straight edge's middle (the
+    first-order footprint's error; it falls as 1/k² with sub-beams of 1/k the size)."""
+    counts = np.ones(len(beam_idx), dtype=np.int64)
+    normal = planes.normal[tri_idx]
+    rows = np.flatnonzero(np.abs(normal[:, 2]) < 1.0 - HORIZONTAL)
+    if not len(rows) or not tolerance:
+        return counts
+    normal, offset, tri = normal[rows], planes.offset[tri_idx[rows]], tri_idx[rows]
+    o, s = beams.offset[beam_idx[rows]], beams.slope[beam_idx[rows]]
+    rise = _dot2(s, normal) + normal[:, None, 2]
+    ends = _to_texel(planes, tri, _hits(o, s, normal, offset, np.maximum(rise, MIN_FACING)))
+    mids = np.broadcast_to(_MIDDLES, (len(rows), 3, 2))
+    middle = _to_texel(planes, tri, _hits(_linear_in_beta(o, mids), _linear_in_beta(s, mids), normal, offset,
+                                          np.maximum(_linear_in_beta(rise, mids), MIN_FACING)))
+    straight = 0.5 * (ends + np.roll(ends, -1, axis=1))  # middles of edges (0, 1), (1, 2), (2, 0)
+    deviation = fold(np.maximum, np.hypot(*np.moveaxis(middle - straight, 2, 0)))
+    with np.errstate(invalid="ignore"):
+        k = np.ceil(np.sqrt(np.nan_to_num(deviation, nan=np.inf, posinf=np.inf) / tolerance))
+    counts[rows] = np.clip(np.nan_to_num(k, nan=1.0, posinf=MAX_SPLIT), 1, MAX_SPLIT).astype(np.int64)
+    return counts
+
+
+_MIDDLES = np.array([[0.5, 0.0], [0.5, 0.5], [0.0, 0.5]])  # β of the middles of edges (0, 1), (1, 2), (2, 0)
+
+
+@dataclass
+class PolygonSites:
+    """Where centroid weights are evaluated, one row per deposited polygon (a footprint clipped
+    to its receiver triangle; a collapsed footprint's point, or its segment's middle):
+
+    beam: (m,) rows of the ``beams`` integrated; triangle: (m,) rows of the receiver's input
+    triangles; point: (m, 3) the polygon's centroid on the triangle's plane, m (water frame);
+    barycentric: (m, 3) of that point in the triangle; direction: (m, 3) unit direction the
+    light travels there (the beam's ray through its kept part's β centroid); texel: (m, 2) the
+    centroid in texel units."""
+
+    beam: np.ndarray
+    triangle: np.ndarray
+    point: np.ndarray
+    barycentric: np.ndarray
+    direction: np.ndarray
+    texel: np.ndarray
+
+
+def smooth_shading_weight(planes, sites, rows):
+    """(m,) PHYSICS.md's smooth-shading weight w = max(0, n̂_s·(−d̂)) / (n_f·(−d̂)) at ``sites``
+    (``rows``: their rows of ``planes``), n̂_s the normalised barycentric blend of the corner
+    normals, n_f the plane normal; exactly 1 on flat-shaded triangles (three equal corner
+    normals). A zero blend (opposite corner normals) keeps 1; the facet cosine is ≥ MIN_FACING
+    wherever a footprint is deposited."""
+    w = np.ones(len(rows))
+    smooth = planes.smooth[rows]
+    if not smooth.any():
+        return w
+    r = np.flatnonzero(smooth)
+    blend = np.einsum("mk,mkd->md", sites.barycentric[r], planes.corner_normals[rows[r]])
+    length = np.linalg.norm(blend, axis=1)
+    toward = -sites.direction[r]
+    facet = np.maximum(np.sum(planes.normal[rows[r]] * toward, axis=1), 0.0)
+    cos_s = np.divide(np.sum(blend * toward, axis=1), length, out=facet.copy(), where=length > 1e-12)
+    w[r] = np.divide(np.maximum(cos_s, 0.0), facet, out=np.ones(len(r)), where=facet > 0.0)
+    return w
+
+
+class _Weights:
+    """Centroid weights of one group of pairs (rows of ``beam``, ``tri``): the product of
+    ``smooth_shading_weight`` and the given functions f(``PolygonSites``) → (m,), evaluated at
+    texel points, with the light's direction from the slopes ``s`` (n, 3, 2) at each pair's β
+    centroid (``set_beta``)."""
+
+    def __init__(self, planes, beam, tri, s, functions):
+        self.planes, self.beam, self.tri, self.s, self.functions = planes, beam, tri, s, functions
+        self.centre = np.full((len(beam), 2), 1.0 / 3.0)
+        self.rows = np.arange(len(beam))
+
+    @classmethod
+    def make(cls, beams, planes, beam, tri, s, functions):
+        """None where nothing is weighted (flat-shaded triangles, no functions): bit for bit the
+        unweighted deposit."""
+        functions = tuple(functions or ())
+        if not functions and not planes.smooth[tri].any():
+            return None
+        return cls(planes, beam, tri, s, functions)
+
+    def needs(self, local):
+        """(m,) True for rows whose weight may differ from 1 (smooth-shaded, or any function)."""
+        if self.functions:
+            return np.ones(len(local), dtype=bool)
+        return self.planes.smooth[self.tri[self.rows[local]]]
+
+    def set_beta(self, rows, beta):
+        self.centre[rows] = polygon_centroids(beta)
+
+    def take(self, rows):
+        out = object.__new__(_Weights)
+        out.__dict__.update(self.__dict__)
+        out.rows = self.rows[rows]
+        return out
+
+    def __call__(self, local, texel):
+        """(m,) weights of the polygons ``local`` (rows of this view) at texel points (m, 2)."""
+        row = self.rows[local]
+        tri = self.tri[row]
+        planes = self.planes
+        c = planes.texel_corners[tri]
+        e1, e2, rel = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0], texel - c[:, 0]
+        det = _cross2(e1, e2)
+        safe = np.where(det != 0.0, det, 1.0)
+        b1, b2 = _cross2(rel, e2) / safe, _cross2(e1, rel) / safe
+        bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
+        point = np.einsum("mk,mkd->md", bary, planes.positions[tri])
+        slope = _linear_in_beta(self.s[row], self.centre[row][:, None, :])[:, 0]
+        toward = np.concatenate([slope, np.ones((len(row), 1))], axis=1)  # −d ∝ (s, 1)
+        toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+        sites = PolygonSites(self.beam[row], planes.index[tri], point, bary, -toward, texel)
+        w = smooth_shading_weight(planes, sites, tri)
+        for function in self.functions:
+            w = w * np.asarray(function(sites), dtype=np.float64).reshape(len(row))
+        return np.where(np.isfinite(w), w, 0.0)
+
+
+def _take(weigh, rows):
+    return None if weigh is None else weigh.take(rows)
+
+
+def polygon_centroids(points):
+    """Area centroids (n, 2) of polygons (n, K, 2) (repeated corners allowed); a polygon of zero
+    area gives the mean of its corners."""
+    rel = points - points[:, :1]
+    a, b = rel[:, 1:-1], rel[:, 2:]
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]  # (n, K−2) twice the fan areas
+    total = cross.sum(axis=1)
+    moment = np.sum(cross[..., None] * (a + b), axis=1) / 3.0
+    safe = np.where(total != 0.0, total, 1.0)[:, None]
+    centre = np.where((total != 0.0)[:, None], moment / safe, rel.mean(axis=1))
+    return points[:, 0] + centre
 
 
 def lit_factor(beta, z, heights, bias):
@@ -240,13 +505,15 @@ def lit_factor(beta, z, heights, bias):
     return np.where(lit.all(axis=(1, 2)), 1.0, np.clip(factor, 0.0, 1.0))
 
 
-def _deposit(planes, tri, footprint, clipped, power, flux, beta=None):
+def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None):
     """Spread ``power`` (n,) over each ``footprint`` (n, K, 2) texel polygon with uniform
     density and add the part inside ``clipped`` (the footprint ∩ triangle). Collapsed
     footprints: one that is a point puts it in the texel holding it (if the triangle holds it,
     half-open: once); one that is a segment spreads it along the segment as the uniform β
     density projects onto it (``_deposit_segments``; ``beta`` (n, K, 2) the footprint's
-    barycentrics, the beam's corners if None)."""
+    barycentrics, the beam's corners if None). ``weigh``: a ``_Weights`` view of these rows or
+    None: each polygon's deposit times its weight at the polygon's centroid (a point: there; a
+    segment: its middle inside the triangle)."""
     if not len(tri):
         return
     area = polygon_areas(footprint)
@@ -262,6 +529,10 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None):
                        np.divide(power, area, out=np.zeros_like(area), where=~flat))
     density = np.where((ratio >= 0.0) & ~flat, density, 0.0)
     spread = np.flatnonzero(density != 0.0)
+    if len(spread) and weigh is not None:
+        weighted = weigh.needs(spread)
+        _deposit_weighted(clipped[spread[weighted]], density[spread[weighted]], spread[weighted], weigh, flux)
+        spread = spread[~weighted]
     if len(spread):
         poly = clipped[spread]
         cell = np.floor(fold(np.minimum, poly))
@@ -275,14 +546,41 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None):
         centre = footprint[rows].mean(axis=1)
         held = _point_inside(planes, tri[rows], centre)
         rows, centre = rows[held], centre[held]
-        flux.add_points(centre, power[rows])
+        flux.add_points(centre, power[rows] if weigh is None else power[rows] * weigh(rows, centre))
     if collapsed.any():
         rows = np.flatnonzero(collapsed)
         beta = np.broadcast_to(_BETA, (len(rows), 3, 2)) if beta is None else beta[rows]
-        _deposit_segments(planes, tri[rows], footprint[rows], beta, power[rows], flux)
+        _deposit_segments(planes, tri[rows], footprint[rows], beta, power[rows], flux, _take(weigh, rows))
 
 
-def _deposit_segments(planes, tri, footprint, beta, power, flux):
+def _deposit_weighted(poly, density, rows, weigh, flux, budget=1_000_000):
+    """Polygons (n, K, 2) of uniform ``density`` (n,) times a centroid weight, cut at texel
+    lines: each piece (polygon ∩ texel square) adds density·|piece|·w(piece centroid) to its
+    texel, so a weight linear over the polygon is integrated exactly in every texel."""
+    if not len(rows):
+        return
+    size = np.array([flux.width - 1, flux.height - 1])
+    lo = np.clip(np.floor(fold(np.minimum, poly)), 0, size).astype(np.int64)
+    hi = np.clip(np.floor(fold(np.maximum, poly)), 0, size).astype(np.int64)
+    cells = (hi[:, 0] - lo[:, 0] + 1) * (hi[:, 1] - lo[:, 1] + 1)
+    for a, b in chunks_by_weight(cells, budget):
+        owner, cx, cy = expand_boxes(lo[a:b, 0], lo[a:b, 1], hi[a:b, 0], hi[a:b, 1])
+        owner = owner + a
+        corner = np.stack([cx, cy], axis=1).astype(np.float64)
+        piece = poly[owner] - corner[:, None, :]
+        for axis in (0, 1):
+            piece = clip_polygons(piece, piece[..., axis])
+            piece = clip_polygons(piece, 1.0 - piece[..., axis])
+        area = polygon_areas(piece)
+        keep = np.flatnonzero(area != 0.0)
+        if not len(keep):
+            continue
+        owner, corner = owner[keep], corner[keep]
+        w = weigh(rows[owner], polygon_centroids(piece[keep]) + corner)
+        flux.add_cells(cy[keep] * flux.width + cx[keep], density[owner] * area[keep] * w)
+
+
+def _deposit_segments(planes, tri, footprint, beta, power, flux, weigh=None):
     """Footprints collapsed onto a segment (a caustic line on the plane): the uniform density
     over β pushed onto the line. Each fan triangle (0, k, k+1) of the footprint is a collinear
     triple whose share of the flux is its share of the β polygon's area, spread as a triangular
@@ -333,6 +631,8 @@ def _deposit_segments(planes, tri, footprint, beta, power, flux):
         for k, (lo, mid, hi) in enumerate(tents):
             mass += shares[row, k] * (_tent_cdf(hi_t, lo[row], mid[row], hi[row])
                                       - _tent_cdf(lo_t, lo[row], mid[row], hi[row]))
+        if weigh is not None:  # each piece weighted at its middle
+            mass = mass * weigh(row, 0.5 * (pa + pb))
         flux.add_cells(cell, power[row] * mass)
 
 
