@@ -10,6 +10,14 @@ float tent_cdf(float t, vec4 tent)
   return clamp(1.0 - (tent.z - t) * (tent.z - t) / (width * (tent.z - tent.y)), 0.0, 1.0);
 }
 
+/* The smooth-shading weight at texel point x (1 on flat-shaded triangles: v_n2.y = 0). */
+float weight_at(vec2 x)
+{
+  if (v_n2.y < 0.5) return 1.0;
+  return smooth_weight(x, v_tri0.xy, v_tri0.zw, v_tri1.xy, v_n0.xyz, vec3(v_n0.w, v_n1.xy), vec3(v_n1.zw, v_n2.x),
+                       v_dir.xyz, v_n2.z);
+}
+
 void main()
 {
   vec2 org = floor(gl_FragCoord.xy);
@@ -28,6 +36,7 @@ void main()
     float mass = v_fp1.w * (tent_cdf(t1, v_fp1) - tent_cdf(t0, v_fp1))
                + v_seg0.w * (tent_cdf(t1, v_seg0) - tent_cdf(t0, v_seg0))
                + v_seg1.w * (tent_cdf(t1, v_seg1) - tent_cdf(t0, v_seg1));
+    if (v_n2.y > 0.5) mass *= weight_at(v_fp0.xy + 0.5 * (t0 + t1) * u);  /* the piece's middle */
     out_flux = vec4(v_fp2.z * mass, 0.0, 0.0, 0.0);
     return;
   }
@@ -45,5 +54,6 @@ void main()
   n = clip_poly(poly, n, vec2(0.0, 1.0), vec2(0.0, -1.0), 0.0);
   float area = poly_area(poly, n);
   if (area == 0.0) discard;
+  if (v_n2.y > 0.5) area *= weight_at(poly_centroid(poly, n) + org);  /* at the piece's centroid */
   out_flux = vec4(v_fp2.z * area, 0.0, 0.0, 0.0);
 }

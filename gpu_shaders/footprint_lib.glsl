@@ -32,3 +32,32 @@ int clip_to_triangle(inout vec2 poly[MAXV], int n, vec2 c0, vec2 c1, vec2 c2, fl
   n = clip_poly(poly, n, c1, orient * vec2(c1.y - c2.y, c2.x - c1.x), 0.0);
   return clip_poly(poly, n, c2, orient * vec2(c2.y - c0.y, c0.x - c2.x), 0.0);
 }
+
+/* Area centroid of a polygon (its corners' mean where its area is 0). */
+vec2 poly_centroid(vec2 poly[MAXV], int n)
+{
+  vec2 m = vec2(0.0), mean = vec2(0.0);
+  float a = 0.0;
+  for (int i = 1; i + 1 < n; i++) {
+    float c = cross2(poly[i] - poly[0], poly[i + 1] - poly[0]);
+    a += c;
+    m += c * (poly[i] + poly[i + 1] - 2.0 * poly[0]);
+  }
+  for (int i = 0; i < n; i++) mean += poly[i];
+  return a != 0.0 ? poly[0] + m / (3.0 * a) : mean / float(max(n, 1));
+}
+
+/* PHYSICS.md's smooth-shading weight at texel point x of the triangle (texel corners c0..c2,
+ * corner normals n0..n2): max(0, normalize(sum b_i n_i) . toward) / facet, toward = -d (unit),
+ * facet = n_f . toward > 0 (core/footprints.py smooth_shading_weight). */
+float smooth_weight(vec2 x, vec2 c0, vec2 c1, vec2 c2, vec3 n0, vec3 n1, vec3 n2, vec3 toward, float facet)
+{
+  vec2 e1 = c1 - c0, e2 = c2 - c0, r = x - c0;
+  float det = cross2(e1, e2);
+  if (det == 0.0 || !(facet > 0.0)) return 1.0;
+  float b1 = cross2(r, e2) / det, b2 = cross2(e1, r) / det;
+  vec3 ns = (1.0 - b1 - b2) * n0 + b1 * n1 + b2 * n2;
+  float len = length(ns);
+  float cs = len > 1e-12 ? dot(ns, toward) / len : facet;
+  return max(cs, 0.0) / facet;
+}

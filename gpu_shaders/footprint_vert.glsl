@@ -5,13 +5,20 @@
  * (o + z s, z) to the plane at z* = (c - n.(o, 0)) / n.(s, 1), then to texels.
  * Beam texels: beam_lib.glsl. Triangle texels (TRI_TEXELS each, TRI_TEX_WIDTH wide):
  *   r0 = (n, c)   r1 = (row 0 of plane->texel, x0)   r2 = (row 1, y0)
- *   r3 = (corner 0, corner 1) texels   r4 = (corner 2, orient, 0)
- * Pair texels (LIST_WIDTH wide): (beam, triangle) as r + INT_BASE g each.
+ *   r3 = (corner 0, corner 1) texels   r4 = (corner 2, orient, n2.z)
+ *   r5 = (n0, n1.x)   r6 = (n1.yz, n2.xy)   (corner shading normals)
+ * Pair texels (LIST_WIDTH wide): (beam, triangle) as r + INT_BASE g each; the beam's g also
+ * holds INT_BASE * code, code = k + 16 (n - 1): sub-beam k of the n x n split of its beta
+ * triangle (core/footprints.py sub_triangles; n = 1: the whole beam).
+ * Smooth-shaded triangles (corner normals differ): the fragments weigh each piece by the
+ * smooth-shading weight at its centroid (footprint_lib.glsl smooth_weight), with the light's
+ * direction toward = normalize(s, 1) at the kept beta polygon's centroid.
  * REACH (underwater shadows on receiver 'receiver'): the kept flux times the pair's uniform lit
  * share, core/footprints.py lit_factor: w_k = sum_i b_i(beta_k) [z_k >= h_i - reach_bias] at the
  * kept polygon's corners (z_k where their rays meet the plane), averaged over its fan triangles
  * by area; exactly 1 where nothing is blocked. */
-void fetch_triangle(int r, out vec4 r0, out vec4 r1, out vec4 r2, out vec4 r3, out vec4 r4)
+void fetch_triangle(int r, out vec4 r0, out vec4 r1, out vec4 r2, out vec4 r3, out vec4 r4, out vec4 r5,
+                    out vec4 r6)
 {
   int i = r * TRI_TEXELS;
   ivec2 c = ivec2(i % TRI_TEX_WIDTH, i / TRI_TEX_WIDTH);
@@ -20,6 +27,30 @@ void fetch_triangle(int r, out vec4 r0, out vec4 r1, out vec4 r2, out vec4 r3, o
   r2 = texelFetch(tris, c + ivec2(2, 0), 0);
   r3 = texelFetch(tris, c + ivec2(3, 0), 0);
   r4 = texelFetch(tris, c + ivec2(4, 0), 0);
+  r5 = texelFetch(tris, c + ivec2(5, 0), 0);
+  r6 = texelFetch(tris, c + ivec2(6, 0), 0);
+}
+
+/* Corners of sub-triangle k of the n x n split of the beta triangle, in sub_triangles' order. */
+void sub_triangle(int n, int k, inout vec2 beta[MAXV])
+{
+  int m = 0;
+  float h = 1.0 / float(n);
+  for (int i = 0; i < MAX_SPLIT; i++) {
+    for (int j = 0; j < MAX_SPLIT; j++) {
+      if (i >= n || j >= n - i) continue;
+      if (m == k) {
+        beta[0] = vec2(i, j) * h; beta[1] = vec2(i + 1, j) * h; beta[2] = vec2(i, j + 1) * h;
+      }
+      m++;
+      if (j < n - i - 1) {
+        if (m == k) {
+          beta[0] = vec2(i + 1, j) * h; beta[1] = vec2(i + 1, j + 1) * h; beta[2] = vec2(i, j + 1) * h;
+        }
+        m++;
+      }
+    }
+  }
 }
 
 bool half_open_inside(vec2 x, vec2 a, vec2 b, float orient)
@@ -37,17 +68,20 @@ void emit_nothing()
   gl_Position = vec4(2.0, 2.0, 0.0, 1.0);  /* all four corners on one point off screen */
   v_fp0 = vec4(0.0); v_fp1 = vec4(0.0); v_fp2 = vec4(0.0); v_tri0 = vec4(0.0); v_tri1 = vec4(0.0);
   v_seg0 = vec4(0.0); v_seg1 = vec4(0.0);
+  v_n0 = vec4(0.0); v_n1 = vec4(0.0); v_n2 = vec4(0.0); v_dir = vec4(0.0);
 }
 
 void main()
 {
   int p = gl_InstanceID;
   vec4 pr = texelFetch(pairs, ivec2(p % LIST_WIDTH, p / LIST_WIDTH), 0);
-  int b = int(pr.x) + INT_BASE * int(pr.y);
+  int hi_b = int(pr.y);
+  int code = hi_b / INT_BASE;
+  int b = int(pr.x) + INT_BASE * (hi_b - code * INT_BASE);
   int r = int(pr.z) + INT_BASE * int(pr.w);
-  vec4 t0, t1, t2, t3, t4, r0, r1, r2, r3, r4;
+  vec4 t0, t1, t2, t3, t4, r0, r1, r2, r3, r4, r5, r6;
   fetch_beam_texels(b, t0, t1, t2, t3, t4);
-  fetch_triangle(r, r0, r1, r2, r3, r4);
+  fetch_triangle(r, r0, r1, r2, r3, r4, r5, r6);
   vec2 o0 = t0.xy, o1 = t0.zw, o2 = t1.xy, s0 = t1.zw, s1 = t2.xy, s2 = t2.zw;
   vec3 n = r0.xyz;
   float c = r0.w;
@@ -57,10 +91,20 @@ void main()
 
   vec2 beta[MAXV];
   beta[0] = vec2(0.0, 0.0); beta[1] = vec2(1.0, 0.0); beta[2] = vec2(0.0, 1.0);
+  if (code > 0) sub_triangle(code / 16 + 1, code - 16 * (code / 16), beta);
   int nb = clip_poly(beta, 3, vec2(0.0), vec2(rise.y - rise.x, rise.z - rise.x), rise.x - MIN_FACING);
   nb = clip_poly(beta, nb, vec2(0.0), vec2(above.y - above.x, above.z - above.x), above.x);
   float power = t4.x * 2.0 * poly_area(beta, nb);  /* the kept share of the beam's flux */
   if (nb < 3 || !(power > 0.0)) { emit_nothing(); return; }
+  vec3 n0 = r5.xyz, n1 = vec3(r5.w, r6.xy), n2 = vec3(r6.zw, r4.w);
+  bool is_smooth = any(notEqual(n0, n1)) || any(notEqual(n0, n2));
+  vec3 toward = vec3(0.0, 0.0, 1.0);
+  float facet = 1.0;
+  if (is_smooth) {
+    vec2 w = poly_centroid(beta, nb);
+    toward = normalize(vec3(s0 + w.x * (s1 - s0) + w.y * (s2 - s0), 1.0));
+    facet = dot(n, toward);
+  }
 #ifdef REACH
   vec4 t5, t6;
   fetch_reach_texels(b, t5, t6);
@@ -121,7 +165,7 @@ void main()
     lo = floor(centre);
     hi = lo + 1.0;
     kind = 2.0;
-    weight = power;
+    weight = is_smooth ? power * smooth_weight(centre, c0, c1, c2, n0, n1, n2, toward, facet) : power;
   }
   else if (abs(area) <= ulps * extent) {
     /* Collapsed onto a segment: each fan triangle (0, k, k+1) is a collinear triple carrying its
@@ -208,4 +252,8 @@ void main()
   }
   v_tri0 = vec4(c0, c1);
   v_tri1 = vec4(c2, orient, 0.0);
+  v_n0 = vec4(n0, n1.x);
+  v_n1 = vec4(n1.yz, n2.xy);
+  v_n2 = vec4(n2.z, (is_smooth && kind != 2.0) ? 1.0 : 0.0, facet, 0.0);
+  v_dir = vec4(toward, 0.0);
 }

@@ -214,3 +214,43 @@ def test_smooth_degenerate_normals_stay_finite():
     tilted[:, 1:] = [[-0.9, 0.1, 0.3], [-0.9, -0.1, 0.3]]
     result = integrate_texels(beams, wall[0], wall[1], tilted, 16, 16)
     assert np.isfinite(result.irradiance).all() and result.irradiance.min() >= 0.0
+
+
+@pytest.fixture(scope="module")
+def gpu_splat():
+    from addon.gpu_backend import require_gpu
+    from addon.gpu_backend.footprints_gpu import integrate_texels_gpu
+
+    require_gpu()
+    return integrate_texels_gpu
+
+
+@pytest.mark.gpu
+def test_gpu_splat_weighs_smooth_receivers_like_the_cpu(gpu_splat, sphere_case):
+    """The GPU footprint splat on the smooth sphere: per texel the CPU's result to float32
+    rounding, within 0.5% of the analytic means; smooth=False gives the CPU's facets."""
+    beams, receiver, reference, _ = sphere_case
+    cpu = integrate_texels(beams, *receiver, 128, 64)
+    gpu = gpu_splat(beams, *receiver, 128, 64)
+    scale = float(cpu.irradiance.max())
+    np.testing.assert_allclose(gpu.irradiance, cpu.irradiance, rtol=1e-4, atol=2e-5 * scale)
+    assert rel_l1(gpu.irradiance.reshape(64, 128), reference) <= 0.005
+    facets = gpu_splat(beams, *receiver, 128, 64, smooth=False)
+    np.testing.assert_allclose(facets.irradiance, integrate_texels(beams, *receiver, 128, 64, smooth=False).irradiance,
+                               rtol=1e-4, atol=2e-5 * scale)
+
+
+@pytest.mark.gpu
+def test_gpu_splat_splits_beams_on_walls_like_the_cpu(gpu_splat):
+    """Sub-beams on a wall under waves (grazing rays, many pairs split): GPU = CPU per texel to
+    float32 rounding, and the same flux."""
+    to_light = np.array([0.0, -np.sin(np.radians(20.0)), np.cos(np.radians(20.0))])
+    wall = quad_receiver([[-0.8, 1.0, 0.1], [0.8, 1.0, 0.1], [0.8, 1.0, 0.9], [-0.8, 1.0, 0.9]],
+                         [[0, 0], [1, 0], [1, 1], [0, 1]], [0.0, -1.0, 0.0])
+    beams = field_beams(ISSUE_FIELD, (-1.2, 1.2, 0.0, 1.2), 60, sun(to_light))
+    cpu = integrate_texels(beams, *wall, 128, 64)
+    assert cpu.stats["split_pairs"] > 100
+    gpu = gpu_splat(beams, *wall, 128, 64)
+    scale = float(cpu.irradiance.max())
+    np.testing.assert_allclose(gpu.irradiance, cpu.irradiance, rtol=1e-4, atol=2e-5 * scale)
+    assert gpu.flux == pytest.approx(cpu.flux, rel=2e-6)

@@ -9,20 +9,34 @@ a footprint counts as collapsed (to a point, or onto a segment) when it is small
 narrower, than ``ROUNDING`` × its coordinates' magnitude (a few float32 ulps) instead of the
 CPU's relative area test. Underwater shadows: where the frame state has them (``state.reach``)
 and the receiver is given, the beam textures' reach fields and a ``receiver`` uniform give each
-pair the CPU's ``lit_factor``.
+pair the CPU's ``lit_factor``. Smooth-shaded triangles: each fragment's piece (footprint ∩
+triangle ∩ texel) is weighted by the smooth-shading weight at its centroid, as the CPU's
+``_deposit_weighted``; sub-beams on tilted planes: the CPU's ``split_counts`` expand each pair
+into its sub-beams' instances (the beam index's high part carries the sub-beam). The CPU's
+further centroid weights (``integrate_texels(weights=…)``) have no GPU twin yet.
 """
+
+from dataclasses import replace
 
 import numpy as np
 
 from ..core.beam_layout import glsl_defines, glsl_source, texture_rows
-from ..core.footprints import MIN_FACING, candidate_pairs, receiver_planes, texel_means
+from ..core.footprints import (
+    MAX_SPLIT,
+    MIN_FACING,
+    SPLIT_TOLERANCE,
+    candidate_pairs,
+    receiver_planes,
+    split_counts,
+    texel_means,
+)
 from ..core.shadows import reach_bias
 from . import require_gpu, resources, shaders
 from .frame_gpu import frame_gpu
 from .packing import INT_BASE, LIST_WIDTH
 
-TRI_TEXELS = 5
-TRI_TEX_WIDTH = 4095  # 5 × 819: a triangle never straddles two rows
+TRI_TEXELS = 7
+TRI_TEX_WIDTH = 4095  # 7 × 585: a triangle never straddles two rows
 MAXV = 16  # corners of a polygon in the shaders
 ROUNDING = 8.0 * 2.0**-23  # float32: footprints narrower than this × |texel coordinates| are points
 MAX_TRIANGLES = 1 << 23
@@ -30,12 +44,13 @@ MAX_PAIRS = LIST_WIDTH * 4096  # instances per draw
 
 
 def integrate_texels_gpu(beams, uv, positions, normals, width, height, pair_budget=1_000_000, state=None,
-                         receiver=None):
+                         receiver=None, tolerance=SPLIT_TOLERANCE, smooth=True):
     """``core.footprints.integrate_texels`` with the per-pair work and the texel coverage on the GPU
     (``TexelIntegral``, per unit light colour). ``state``: the ``FrameState`` these beams are (all)
     of, whose beam textures are reused; default: a state made for them. ``receiver``: the index of
     the receiver these triangles are in ``state.receivers``, for the state's underwater shadows
-    (the CPU's ``blocked_below = state.reach.corner_heights(all, receiver)``); None: none."""
+    (the CPU's ``blocked_below = state.reach.corner_heights(all, receiver)``); None: none.
+    ``tolerance``, ``smooth``: as the CPU's (sub-beams; the smooth-shading weight)."""
     from ..core.frame_state import FrameState
 
     require_gpu()
@@ -43,13 +58,16 @@ def integrate_texels_gpu(beams, uv, positions, normals, width, height, pair_budg
     if state is None:
         state = FrameState.for_beams(beams)
     planes = receiver_planes(uv, positions, normals, width, height)
+    if not smooth:  # every triangle flat: its first corner's normal at all three
+        planes = replace(planes, corner_normals=np.repeat(planes.corner_normals[:, :1], 3, axis=1),
+                         smooth=np.zeros(len(planes), dtype=bool))
     from . import shared
 
     shadow = None
     if receiver is not None and state.reach is not None:
         shadow = (float(receiver), reach_bias(positions))
     flux, pairs = shared("footprints").run(frame_gpu(state).beam_chunks(), beams, planes, width, height, pair_budget,
-                                           shadow)
+                                           shadow, tolerance)
     return texel_means(planes, flux, width, height, pairs)
 
 
@@ -63,12 +81,16 @@ def pack_triangles(planes):
     texels[:, 2, :3], texels[:, 2, 3] = planes.to_texel[:, 1], planes.texel_origin[:, 1]
     texels[:, 3] = planes.texel_corners[:, :2].reshape(count, 4)
     texels[:, 4, :2], texels[:, 4, 2] = planes.texel_corners[:, 2], np.sign(planes.texel_area)
+    normals = planes.corner_normals.reshape(count, 9)
+    texels[:, 4, 3], texels[:, 5], texels[:, 6] = normals[:, 8], normals[:, :4], normals[:, 4:8]
     return texture_rows(texels.reshape(-1, 4).astype(np.float32), TRI_TEX_WIDTH)
 
 
-def pack_pairs(beam_idx, tri_idx):
-    """(rows, LIST_WIDTH, 4) float32: (beam, triangle) per texel, each as r + INT_BASE·g."""
-    data = np.stack([beam_idx % INT_BASE, beam_idx // INT_BASE, tri_idx % INT_BASE, tri_idx // INT_BASE], axis=1)
+def pack_pairs(beam_idx, tri_idx, code=None):
+    """(rows, LIST_WIDTH, 4) float32: (beam, triangle) per texel, each as r + INT_BASE·g; the beam's
+    g plus INT_BASE·code (code = k + 16·(n − 1): sub-beam k of n × n, 0 for whole beams)."""
+    high = beam_idx // INT_BASE if code is None else beam_idx // INT_BASE + INT_BASE * code
+    data = np.stack([beam_idx % INT_BASE, high, tri_idx % INT_BASE, tri_idx // INT_BASE], axis=1)
     return texture_rows(data.astype(np.float32), LIST_WIDTH)
 
 
@@ -93,10 +115,12 @@ class FootprintSplat:
 
             defines = (*glsl_defines(), ("LIST_WIDTH", str(LIST_WIDTH)), ("INT_BASE", str(INT_BASE)),
                        ("TRI_TEXELS", str(TRI_TEXELS)), ("TRI_TEX_WIDTH", str(TRI_TEX_WIDTH)), ("MAXV", str(MAXV)),
-                       ("MIN_FACING", f"{MIN_FACING:.9e}"), ("ROUNDING", f"{ROUNDING:.9e}"))
+                       ("MIN_FACING", f"{MIN_FACING:.9e}"), ("ROUNDING", f"{ROUNDING:.9e}"),
+                       ("MAX_SPLIT", str(MAX_SPLIT)))
             spec = shaders._Spec("footprint splat", defines + ((("REACH", "1"),) if reach else ()))
             iface = gpu.types.GPUStageInterfaceInfo(f"cv_footprint_iface_{int(reach)}")
-            for name in ("v_fp0", "v_fp1", "v_fp2", "v_tri0", "v_tri1", "v_seg0", "v_seg1"):
+            for name in ("v_fp0", "v_fp1", "v_fp2", "v_tri0", "v_tri1", "v_seg0", "v_seg1", "v_n0", "v_n1", "v_n2",
+                         "v_dir"):
                 iface.flat("VEC4", name)
             spec.info.vertex_in(0, "VEC2", "corner")
             spec.info.vertex_out(iface)
@@ -123,10 +147,11 @@ class FootprintSplat:
         self._quad = None
         self.targets.free()
 
-    def run(self, chunks, beams, planes, width, height, pair_budget, shadow=None):
+    def run(self, chunks, beams, planes, width, height, pair_budget, shadow=None, tolerance=SPLIT_TOLERANCE):
         """Flux per texel (H·W,) W of ``beams`` on the triangles of ``planes``, and the pairs drawn;
         ``chunks``: the beams' textures as ``FrameGPU.beam_chunks`` gives them; ``shadow``:
-        (receiver id, bias m) for the underwater shadows in them, or None."""
+        (receiver id, bias m) for the underwater shadows in them, or None; ``tolerance``: the
+        CPU's sub-beams on tilted planes (0: none)."""
         import gpu
 
         texture, framebuffer = self.targets(width, height)
@@ -151,12 +176,29 @@ class FootprintSplat:
                     tri_tex = resources.texture(pack_triangles(chunk))  # held until drawn: a sampler does not
                     program.set("tris", tri_tex)
                     for beam_idx, tri_idx in candidate_pairs(part, planes.positions[rows], min(pair_budget, MAX_PAIRS)):
-                        pair_tex = resources.texture(pack_pairs(beam_idx, tri_idx))
-                        program.set("pairs", pair_tex)
-                        self.quad().draw_instanced(program.shader, instance_count=len(beam_idx))
+                        for instances in _sub_beam_instances(part, chunk, beam_idx, tri_idx, tolerance, MAX_PAIRS):
+                            pair_tex = resources.texture(pack_pairs(*instances))
+                            program.set("pairs", pair_tex)
+                            self.quad().draw_instanced(program.shader, instance_count=len(instances[0]))
                         pairs += len(beam_idx)
         flux = resources.read_texture(texture, height, width)[..., 0]
         return flux.astype(np.float64).ravel(), pairs
+
+
+def _sub_beam_instances(beams, planes, beam_idx, tri_idx, tolerance, limit):
+    """(beam, triangle, code) instance arrays, at most ``limit`` each, of pairs split into their
+    ``split_counts`` sub-beams (code 0: the whole beam)."""
+    counts = split_counts(beams, planes, beam_idx, tri_idx, tolerance) if tolerance else None
+    if counts is None or np.all(counts == 1):
+        yield beam_idx, tri_idx, None
+        return
+    per = counts * counts
+    owner = np.repeat(np.arange(len(beam_idx)), per)
+    k = np.arange(len(owner)) - np.repeat(np.cumsum(per) - per, per)
+    code = np.where(counts[owner] > 1, k + 16 * (counts[owner] - 1), 0)
+    for first in range(0, len(owner), limit):
+        rows = owner[first:first + limit]
+        yield beam_idx[rows], tri_idx[rows], code[first:first + limit]
 
 
 def _planes_subset(planes, rows):
