@@ -128,23 +128,22 @@ def _wall_photons(to_light, plane, photons, launch):
 
 def test_wall_under_waves_matches_photons_with_sub_beams():
     """A wall y = 1 facing −y under the issue's waves, sun 20° (rays meet it 15° from grazing),
-    water 1 cm × 2 cm: against 8·10⁶ photons on 64×32 bins, sub-beams (default tolerance) are
-    within 2% rel-L1 and no worse than first-order footprints; the flux on the wall is the same
-    to 0.1% (sub-beams split flux, they neither add nor drop it: only footprints cut by the
-    wall's edges move)."""
+    water 1 cm × 2 cm, 128×64 texels, against 8·10⁶ photons on 64×32 bins: the default bake is
+    within 2% rel-L1; sub-beams at a tight tolerance (0.05 texel) are closer than first-order
+    footprints (0.86% against 0.95% measured; photon noise ≈ 0.6%, the rest is the water mesh);
+    the flux on the wall is the same to 0.1% (sub-beams split flux, they neither add nor drop
+    it: only footprints cut by the wall's edges move)."""
     to_light = np.array([0.0, -np.sin(np.radians(20.0)), np.cos(np.radians(20.0))])
     plane = Plane((-0.8, 1.0, 0.1), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), 1.6, 0.8, 64, 32)
     photons = _wall_photons(to_light, plane, 8_000_000, (-1.0, 1.0, 0.5, 1.0))
     wall = quad_receiver([[-0.8, 1.0, 0.1], [0.8, 1.0, 0.1], [0.8, 1.0, 0.9], [-0.8, 1.0, 0.9]],
                          [[0, 0], [1, 0], [1, 1], [0, 1]], [0.0, -1.0, 0.0])
     beams = field_beams(ISSUE_FIELD, (-1.2, 1.2, 0.0, 1.2), 120, sun(to_light))
-    split = integrate_texels(beams, *wall, 128, 64)
-    first = integrate_texels(beams, *wall, 128, 64, tolerance=0.0)
-    errors = [rel_l1(r.irradiance.reshape(32, 2, 64, 2).mean(axis=(1, 3)), photons) for r in (split, first)]
-    assert split.stats["split_pairs"] > 0
-    assert errors[0] <= 0.02 and errors[0] <= errors[1] * 1.001, errors
-    print("wall", errors)
-    assert split.flux == pytest.approx(first.flux, rel=1e-3)
+    runs = [integrate_texels(beams, *wall, 128, 64, **o) for o in ({}, {"tolerance": 0.05}, {"tolerance": 0.0})]
+    errors = [rel_l1(r.irradiance.reshape(32, 2, 64, 2).mean(axis=(1, 3)), photons) for r in runs]
+    assert runs[1].stats["split_pairs"] > 1000 and runs[2].stats["split_pairs"] == 0
+    assert errors[0] <= 0.02 and errors[1] < 0.95 * errors[2], errors
+    assert runs[1].flux == pytest.approx(runs[2].flux, rel=1e-3)
 
 
 def test_tilted_plane_under_waves_matches_photons():
@@ -242,15 +241,16 @@ def test_gpu_splat_weighs_smooth_receivers_like_the_cpu(gpu_splat, sphere_case):
 
 @pytest.mark.gpu
 def test_gpu_splat_splits_beams_on_walls_like_the_cpu(gpu_splat):
-    """Sub-beams on a wall under waves (grazing rays, many pairs split): GPU = CPU per texel to
+    """Sub-beams on a wall under waves (grazing rays, a tolerance of 0.05 texel: many pairs split,
+    up to MAX_SPLIT² sub-beams each): GPU = CPU per texel to
     float32 rounding, and the same flux."""
     to_light = np.array([0.0, -np.sin(np.radians(20.0)), np.cos(np.radians(20.0))])
     wall = quad_receiver([[-0.8, 1.0, 0.1], [0.8, 1.0, 0.1], [0.8, 1.0, 0.9], [-0.8, 1.0, 0.9]],
                          [[0, 0], [1, 0], [1, 1], [0, 1]], [0.0, -1.0, 0.0])
     beams = field_beams(ISSUE_FIELD, (-1.2, 1.2, 0.0, 1.2), 60, sun(to_light))
-    cpu = integrate_texels(beams, *wall, 128, 64)
+    cpu = integrate_texels(beams, *wall, 128, 64, tolerance=0.05)
     assert cpu.stats["split_pairs"] > 100
-    gpu = gpu_splat(beams, *wall, 128, 64)
+    gpu = gpu_splat(beams, *wall, 128, 64, tolerance=0.05)
     scale = float(cpu.irradiance.max())
     np.testing.assert_allclose(gpu.irradiance, cpu.irradiance, rtol=1e-4, atol=2e-5 * scale)
     assert gpu.flux == pytest.approx(cpu.flux, rel=2e-6)

@@ -53,7 +53,7 @@ MIN_FACING = 1e-3  # rays with n·(s, 1) below this (within ~0.06° of grazing t
 COLLAPSED = 1e-9  # a footprint with |area| ≤ COLLAPSED · (extent)² texel² is a segment (or a point)
 TINY_EXTENT = 1e-6  # texels: footprints smaller than this are points
 MIN_COVERAGE = 1e-9  # texels covered by less than this fraction of their square stay 0
-SPLIT_TOLERANCE = 0.05  # texels: sub-beams on tilted planes until the footprint's edges bend less than this
+SPLIT_TOLERANCE = 0.5  # texels: sub-beams on tilted planes until the footprint's edges bend less than this
 MAX_SPLIT = 4  # sub-beams per side at most (16 per pair)
 PAIR_BYTES = 2048  # peak memory per (beam, triangle) pair in flight, bytes (measured ≈ 2 kB)
 MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 200 000 pairs
@@ -560,8 +560,17 @@ def _deposit_weighted(poly, density, rows, weigh, flux, budget=1_000_000):
     if not len(rows):
         return
     size = np.array([flux.width - 1, flux.height - 1])
-    lo = np.clip(np.floor(fold(np.minimum, poly)), 0, size).astype(np.int64)
-    hi = np.clip(np.floor(fold(np.maximum, poly)), 0, size).astype(np.int64)
+    lo, hi = np.floor(fold(np.minimum, poly)), np.floor(fold(np.maximum, poly))
+    alone = np.all(lo == hi, axis=1) & np.all((lo >= 0) & (lo <= size), axis=1)  # inside one texel: no cutting
+    if alone.any():
+        one = np.flatnonzero(alone)
+        w = weigh(rows[one], polygon_centroids(poly[one]))
+        cell = lo[one].astype(np.int64)
+        flux.add_cells(cell[:, 1] * flux.width + cell[:, 0], density[one] * polygon_areas(poly[one]) * w)
+        many = np.flatnonzero(~alone)
+        poly, density, rows, lo, hi = poly[many], density[many], rows[many], lo[many], hi[many]
+    lo = np.clip(lo, 0, size).astype(np.int64)
+    hi = np.clip(hi, 0, size).astype(np.int64)
     cells = (hi[:, 0] - lo[:, 0] + 1) * (hi[:, 1] - lo[:, 1] + 1)
     for a, b in chunks_by_weight(cells, budget):
         owner, cx, cy = expand_boxes(lo[a:b, 0], lo[a:b, 1], hi[a:b, 0], hi[a:b, 1])
