@@ -78,7 +78,8 @@ def test_centroid_weights_integrate_linear_factors_exactly():
     """The per-polygon centroid weight (the hook absorption uses): f = 1 + 0.3·x − 0.2·y on a
     floor fully lit by flat water gives every texel H·f(texel centre) (the mean of a linear
     function over a square), to 1e-9, including texels cut by the triangles' diagonal; a
-    constant 0.5 halves the flux; the sites' points lie on the floor with unit directions."""
+    constant 0.5 halves the flux; the sites' points lie on the floor with unit directions, their
+    water points at z = 0 and path lengths 0.4 m/|d_z|, so exp(−σ·L) gives H·exp(−σ·0.4/|d_z|)."""
     to_light = sun_to_light(20.0, -90.0)
     beams, d, h = flat_water(to_light, 41, (-1.5, 1.5, -1.5, 1.5))
     receiver = floor(-0.5, 0.5, -0.5, 0.5, -0.4)
@@ -96,6 +97,11 @@ def test_centroid_weights_integrate_linear_factors_exactly():
     np.testing.assert_allclose(sites.point[:, 2], -0.4)
     np.testing.assert_allclose(np.linalg.norm(sites.direction, axis=1), 1.0)
     np.testing.assert_allclose(sites.direction, np.broadcast_to(d, sites.direction.shape), atol=1e-12)
+    np.testing.assert_allclose(sites.surface_height, 0.0, atol=1e-12)
+    np.testing.assert_allclose(sites.path_length, 0.4 / abs(d[2]), rtol=1e-12)
+    sigma = 0.7  # 1/m: absorption, PHYSICS.md "Water as a medium"
+    absorbed = integrate_texels(beams, *receiver, 20, 20, weights=(lambda sites: np.exp(-sigma * sites.path_length),))
+    np.testing.assert_allclose(absorbed.irradiance, h * np.exp(-sigma * 0.4 / abs(d[2])), rtol=1e-9)
     plain = integrate_texels(beams, *receiver, 20, 20)
     half = integrate_texels(beams, *receiver, 20, 20, weights=(lambda sites: np.full(len(sites.beam), 0.5),))
     assert half.flux == pytest.approx(0.5 * plain.flux, rel=1e-12)

@@ -382,7 +382,9 @@ class PolygonSites:
     triangles; point: (m, 3) the polygon's centroid on the triangle's plane, m (water frame);
     barycentric: (m, 3) of that point in the triangle; direction: (m, 3) unit direction the
     light travels there (the beam's ray through its kept part's β centroid); texel: (m, 2) the
-    centroid in texel units."""
+    centroid in texel units; surface_height: (m,) height of that ray's water point, m;
+    path_length: (m,) the refracted path from the water to the point, (surface_height − z)/|d_z|,
+    m (PHYSICS.md "Water as a medium": absorption is exp(−σ_t·path_length))."""
 
     beam: np.ndarray
     triangle: np.ndarray
@@ -390,6 +392,8 @@ class PolygonSites:
     barycentric: np.ndarray
     direction: np.ndarray
     texel: np.ndarray
+    surface_height: np.ndarray
+    path_length: np.ndarray
 
 
 def smooth_shading_weight(planes, sites, rows):
@@ -418,8 +422,9 @@ class _Weights:
     texel points, with the light's direction from the slopes ``s`` (n, 3, 2) at each pair's β
     centroid (``set_beta``)."""
 
-    def __init__(self, planes, beam, tri, s, functions):
+    def __init__(self, planes, beam, tri, s, functions, top_z):
         self.planes, self.beam, self.tri, self.s, self.functions = planes, beam, tri, s, functions
+        self.top_z = top_z  # (n, 3) heights of the beams' water corners, m
         self.centre = np.full((len(beam), 2), 1.0 / 3.0)
         self.rows = np.arange(len(beam))
 
@@ -430,7 +435,7 @@ class _Weights:
         functions = tuple(functions or ())
         if not functions and not planes.smooth[tri].any():
             return None
-        return cls(planes, beam, tri, s, functions)
+        return cls(planes, beam, tri, s, functions, beams.top[beam, :, 2])
 
     def needs(self, local):
         """(m,) True for rows whose weight may differ from 1 (smooth-shaded, or any function)."""
@@ -459,10 +464,14 @@ class _Weights:
         b1, b2 = _cross2(rel, e2) / safe, _cross2(e1, rel) / safe
         bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
         point = np.einsum("mk,mkd->md", bary, planes.positions[tri])
-        slope = _linear_in_beta(self.s[row], self.centre[row][:, None, :])[:, 0]
+        centre = self.centre[row][:, None, :]
+        slope = _linear_in_beta(self.s[row], centre)[:, 0]
         toward = np.concatenate([slope, np.ones((len(row), 1))], axis=1)  # −d ∝ (s, 1)
-        toward /= np.linalg.norm(toward, axis=1, keepdims=True)
-        sites = PolygonSites(self.beam[row], planes.index[tri], point, bary, -toward, texel)
+        stretch = np.linalg.norm(toward, axis=1)  # 1/|d_z|
+        toward /= stretch[:, None]
+        surface = _linear_in_beta(self.top_z[row], centre)[:, 0]
+        sites = PolygonSites(self.beam[row], planes.index[tri], point, bary, -toward, texel, surface,
+                             np.maximum(surface - point[:, 2], 0.0) * stretch)
         w = smooth_shading_weight(planes, sites, tri)
         for function in self.functions:
             w = w * np.asarray(function(sites), dtype=np.float64).reshape(len(row))
