@@ -17,6 +17,8 @@ their rel-L1 difference as its noise floor, compared as block means at 128² and
 sphere, the analytic texel means of H·max(0, n̂_s·(−d))/|d_z| (tests/reference/smooth_receivers.py)
 at its own texels. "before": first-order footprints (tolerance 0) deposited by the facets
 (smooth=False); "now": the defaults (sub-beams on tilted planes, the smooth-shading weight).
+seconds: the kernel, fastest of --repeats runs taken in turn with the other method; budget MB:
+the most pairs in flight at once × PAIR_BYTES (stats["peak_bytes"]).
 """
 
 import argparse
@@ -69,14 +71,17 @@ def wave_scenes():
              quad_receiver(corners, [[0, 0], [1, 0], [1, 1], [0, 1]], normal))]
 
 
-def run(method, beams, receiver, size, height=None, repeats=1):
-    """The bake and its fastest time of ``repeats`` (s)."""
-    best = np.inf
+def run_methods(beams, receiver, size, height=None, repeats=1):
+    """[(result, fastest seconds)] of each of ``METHODS``, timed in turn ``repeats`` times (the
+    machine's load falls on both alike)."""
+    best = [np.inf] * len(METHODS)
+    results = [None] * len(METHODS)
     for _ in range(repeats):
-        started = time.perf_counter()
-        result = integrate_texels(beams, *receiver, size, height or size, **method)
-        best = min(best, time.perf_counter() - started)
-    return result, best
+        for k, (_, method) in enumerate(METHODS):
+            started = time.perf_counter()
+            results[k] = integrate_texels(beams, *receiver, size, height or size, **method)
+            best[k] = min(best[k], time.perf_counter() - started)
+    return list(zip(results, best, strict=True))
 
 
 def main(argv=None):
@@ -85,7 +90,7 @@ def main(argv=None):
     parser.add_argument("--resolution", type=int, default=512, help="texels a side on the wave scenes (× 128)")
     parser.add_argument("--water", type=int, default=200, help="water grid, vertices a side over 4×4 m")
     parser.add_argument("--normals", choices=("cubic", "mesh"), default="cubic", help="water normals (default cubic)")
-    parser.add_argument("--repeats", type=int, default=2, help="time each bake this many times, keep the fastest")
+    parser.add_argument("--repeats", type=int, default=3, help="time each bake this many times, keep the fastest")
     args = parser.parse_args(argv)
     print(f"# {' '.join(['.venv/bin/python', 'bench/receivers.py'] + (argv if argv is not None else sys.argv[1:]))}")
     print(f"receivers, {args.resolution}² texels (sphere 128×64), {args.water}² water ({args.normals} normals), "
@@ -95,9 +100,11 @@ def main(argv=None):
         beams = field_beams(ISSUE_FIELD, ISSUE_EXTENT, args.water, sun(ISSUE_TO_LIGHT))
     else:
         options = FrameOptions(normals="cubic", shadows=False)
+        started = time.perf_counter()
         beams = build_frame_state(scene_data(ISSUE_FIELD, args.water), options, 0).beams
+        print(f"frame build (normals, beams) of the waves: {time.perf_counter() - started:.2f} s")
     header = (f"| {'receiver':<8} | {'method':<6} | {'rel-L1 128²':>11} | {'rel-L1 32²':>10} | {'noise 128²':>10} "
-              f"| {'seconds':>7} | {'pairs':>7} | {'sub-beam pairs':>14} | {'peak MB':>7} |")
+              f"| {'seconds':>7} | {'pairs':>7} | {'sub-beam pairs':>14} | {'budget MB':>9} |")
     rows = [header, "|" + "|".join("-" * (len(c)) for c in header.split("|")[1:-1]) + "|"]
     n = args.resolution
     for name, plane, launch, receiver in wave_scenes():
@@ -105,8 +112,8 @@ def main(argv=None):
                 .irradiance[0] for seed in (11, 12)]
         reference = 0.5 * (runs[0] + runs[1])
         noise = rel_l1(runs[0], runs[1]) / 2
-        for label, method in METHODS:
-            result, seconds = run(method, beams, receiver, n, repeats=args.repeats)
+        for (label, _), (result, seconds) in zip(METHODS, run_methods(beams, receiver, n, repeats=args.repeats),
+                                                 strict=True):
             image = result.irradiance.reshape(n, n)
             errors = [rel_l1(block_mean(image, BINS[0], BINS[0]), reference),
                       rel_l1(block_mean(image, BINS[1], BINS[1]), block_mean(reference, BINS[1], BINS[1]))]
@@ -119,8 +126,8 @@ def main(argv=None):
     flat = field_beams(WaveField.flat(0.0), (-1.5, 1.5, -1.5, 1.5), args.water // 2, sun(to_light))
     sphere = uv_sphere((0.1, -0.05, -1.0), 0.5, 64, 32)
     reference, _ = texel_means(*sphere, d, h, 128, 64, k=16)
-    for label, method in METHODS:
-        result, seconds = run(method, flat, sphere, 128, 64, repeats=args.repeats)
+    for (label, _), (result, seconds) in zip(METHODS, run_methods(flat, sphere, 128, 64, repeats=args.repeats),
+                                             strict=True):
         error = rel_l1(result.irradiance.reshape(64, 128), reference)
         rows.append(_row("sphere", label, [error, float("nan")], 0.0, seconds, result.stats))
         print(rows[-1], flush=True)
@@ -130,7 +137,7 @@ def main(argv=None):
 def _row(name, label, errors, noise, seconds, stats):
     cells = [f"{e:.4f}" if np.isfinite(e) else "—" for e in errors]
     return (f"| {name:<8} | {label:<6} | {cells[0]:>11} | {cells[1]:>10} | {noise:>10.4f} | {seconds:>7.2f} "
-            f"| {stats['pairs']:>7} | {stats['sub_pairs']:>14} | {stats['peak_bytes'] / 1e6:>7.1f} |")
+            f"| {stats['pairs']:>7} | {stats['sub_pairs']:>14} | {stats['peak_bytes'] / 1e6:>9.1f} |")
 
 
 if __name__ == "__main__":
