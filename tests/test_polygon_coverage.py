@@ -114,3 +114,64 @@ def test_clip_polygons_half_planes():
         clipped = clip_polygons(square, values)
         assert polygon_areas(clipped)[0] == pytest.approx(area, abs=1e-15)
         assert np.all(np.isfinite(clipped))
+
+
+def reference_linear(poly, w0, gx, gy, width, height):
+    """∫ (w0 + gx·X + gy·Y) over poly ∩ texel for every texel (H, W): each texel's clipped
+    polygon (scalar clipping, as ``reference_coverage``) cut into fan triangles, whose
+    centroid rule is exact for a linear integrand."""
+    out = np.zeros((height, width))
+    for j in range(height):
+        for i in range(width):
+            p = [tuple(v) for v in poly]
+            for axis, bound, keep_above in ((0, i, True), (0, i + 1, False), (1, j, True), (1, j + 1, False)):
+                def inside(v, axis=axis, bound=bound, keep_above=keep_above):
+                    return v[axis] >= bound if keep_above else v[axis] <= bound
+
+                def cross(s, e, axis=axis, bound=bound):
+                    t = (bound - s[axis]) / (e[axis] - s[axis])
+                    return (s[0] + t * (e[0] - s[0]), s[1] + t * (e[1] - s[1]))
+                p = _clip_scalar(p, inside, cross)
+            total = 0.0
+            for k in range(1, len(p) - 1):
+                tri = [p[0], p[k], p[k + 1]]
+                cx, cy = sum(v[0] for v in tri) / 3.0, sum(v[1] for v in tri) / 3.0
+                total += _area_scalar(tri) * (w0 + gx * cx + gy * cy)
+            out[j, i] = total
+    return out
+
+
+def test_linear_density_is_exact_in_every_texel():
+    """``LinearCoverageAccumulator.add_linear``: convex polygons of 3–6 corners, either
+    orientation, some reaching past the grid, with densities and linear weights w0 + gx·X + gy·Y:
+    each texel gets the exact integral (1e-10 of the scale) of the scalar clipped reference; a
+    uniform weight agrees with ``add``; ``add`` and ``add_linear`` sum in one buffer."""
+    from addon.core.polygon_coverage import LinearCoverageAccumulator
+
+    rng = np.random.default_rng(4)
+    width, height = 9, 7
+    polys, coefficients = [], []
+    for _ in range(40):
+        corners = int(rng.integers(3, 7))
+        p = _random_convex(rng, rng.uniform([-1.5, -1.5], [width + 1.5, height + 1.5]), rng.uniform(0.2, 3.5), corners)
+        if rng.random() < 0.5:
+            p = p[::-1]
+        p = np.concatenate([p, np.repeat(p[-1:], 6 - corners, axis=0)])
+        polys.append(p)
+        coefficients.append((rng.uniform(0.5, 2.0), rng.uniform(-1, 1), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3)))
+    polys = np.array(polys)
+    density, w0, gx, gy = np.array(coefficients).T
+    acc = LinearCoverageAccumulator(width, height)
+    acc.add_linear(polys, density, w0, gx, gy)
+    expected = sum(d * reference_linear(p, a, b, c, width, height) for p, d, a, b, c in zip(polys, density, w0, gx, gy))
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(acc.result().reshape(height, width), expected, atol=1e-10 * scale)
+    uniform = LinearCoverageAccumulator(width, height)
+    uniform.add_linear(polys, density, np.ones(len(polys)), 0.0, 0.0)
+    plain = CoverageAccumulator(width, height)
+    plain.add(polys, density)
+    np.testing.assert_allclose(uniform.result(), plain.result(), atol=1e-12 * np.abs(plain.result()).max())
+    both = LinearCoverageAccumulator(width, height)
+    both.add(polys, density)
+    both.add_linear(polys, density, w0, gx, gy)
+    np.testing.assert_allclose(both.result(), plain.result() + acc.result(), atol=1e-10 * scale)

@@ -225,3 +225,112 @@ def _cut_at_grid(lo, hi, axis, first, count):
     fa = np.divide(start - a[:, axis], span, out=np.zeros_like(span), where=span > 0.0)
     fb = np.divide(stop - a[:, axis], span, out=np.ones_like(span), where=span > 0.0)
     return owner, cell, a + fa[:, None] * (b - a), a + fb[:, None] * (b - a)
+
+
+class LinearCoverageAccumulator(CoverageAccumulator):
+    """``CoverageAccumulator`` that also takes polygons of linear density:
+    ``add_linear(polygons, density, w0, gx, gy)`` adds, per texel, the exact integral of
+    density·(w0 + gx·X + gy·Y) over polygon ∩ texel (X, Y texel coordinates).
+
+    Edges are split at texel rows and columns like ``add``; by Green's theorem a polygon is
+    the signed sum of the regions right of its edges (−Δy for an edge going up), so each edge
+    piece adds to its own texel the exact area and first moments of its region there, and to
+    the texels right of it (one cumulative sum per row) its full strip: area Δy, moments
+    Δy·(i + ½) and Δy·ȳ. Polygons are first clipped to the grid where they leave it."""
+
+    def __init__(self, width, height, budget=2_000_000):
+        super().__init__(width, height, budget)
+        self.acc_x = np.zeros(self.height * self.stride)  # carried Δy·gx, times the texel's x centre
+        self.linear = False
+
+    def add_linear(self, polygons, density, w0, gx, gy):
+        polygons = np.asarray(polygons, dtype=np.float64)
+        if not len(polygons):
+            return
+        self.linear = True
+        lo, hi = fold(np.minimum, polygons), fold(np.maximum, polygons)
+        out = np.any(lo < 0.0, axis=1) | (hi[:, 0] > self.width) | (hi[:, 1] > self.height)
+        if out.any():
+            part = polygons[out]
+            for axis, size in ((0, self.width), (1, self.height)):
+                part = clip_polygons(part, part[..., axis])
+                part = clip_polygons(part, size - part[..., axis])
+            if part.shape[1] > polygons.shape[1]:
+                pad = np.repeat(polygons[:, -1:], part.shape[1] - polygons.shape[1], axis=1)
+                polygons = np.concatenate([polygons, pad], axis=1)
+            polygons = polygons.copy()
+            polygons[out] = np.concatenate([part, np.repeat(part[:, -1:], polygons.shape[1] - part.shape[1], axis=1)],
+                                           axis=1)
+        k = polygons.shape[1]
+        start, end = polygons, polygons[:, np.roll(np.arange(k), -1)]
+        coefficients = np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in
+                                                      (density * w0, density * gx, density * gy))), axis=1)
+        moving = start[..., 1] != end[..., 1]
+        owner = np.broadcast_to(np.arange(len(polygons))[:, None], moving.shape)[moving]
+        self._linear_edges(start[moving], end[moving], coefficients[owner])
+
+    def _linear_edges(self, a, b, coefficient):
+        """Edges a → b (E, 2) inside the grid with (ρ·w0, ρ·gx, ρ·gy) (E, 3): split at rows."""
+        lo_y, hi_y = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+        row0 = np.clip(np.floor(lo_y), 0, self.height - 1).astype(np.int64)  # clipped corners may round past 0
+        rows = np.maximum(np.ceil(hi_y).astype(np.int64) - row0, 1)
+        for c0, c1 in chunks_by_weight(rows, self.budget):
+            owner, rank = expand_ranges(rows[c0:c1])
+            e = c0 + owner
+            row = row0[e] + rank
+            ya, yb = a[e, 1], b[e, 1]
+            span = yb - ya
+            # the piece of the edge in this row, in the edge's own direction
+            t0 = np.clip((np.clip(np.where(span > 0, row, row + 1.0), lo_y[e], hi_y[e]) - ya) / span, 0.0, 1.0)
+            t1 = np.clip((np.clip(np.where(span > 0, row + 1.0, row), lo_y[e], hi_y[e]) - ya) / span, 0.0, 1.0)
+            low, high = rank == 0, rank == rows[e] - 1  # the edge's own ends are its start and end
+            first, last = np.where(span > 0, low, high), np.where(span > 0, high, low)
+            t0, t1 = np.where(first, 0.0, t0), np.where(last, 1.0, t1)  # (rows clamped into the grid)
+            pa = a[e] + t0[:, None] * (b[e] - a[e])
+            pb = a[e] + t1[:, None] * (b[e] - a[e])
+            self._linear_row_pieces(row, pa, pb, coefficient[e])
+
+    def _linear_row_pieces(self, row, a, b, coefficient):
+        """Edge pieces a → b (n, 2) inside texel row ``row``: split at columns, then add the terms."""
+        lo_x, hi_x = np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0])
+        col0 = np.clip(np.floor(lo_x), 0, self.width - 1).astype(np.int64)
+        cols = np.maximum(np.ceil(hi_x).astype(np.int64) - col0, 1)
+        for c0, c1 in chunks_by_weight(cols, self.budget):
+            owner, rank = expand_ranges(cols[c0:c1])
+            e = c0 + owner
+            col = col0[e] + rank
+            xa, xb = a[e, 0], b[e, 0]
+            span = xb - xa
+            sloped = span != 0.0
+            left = np.where(span > 0, col, col + 1.0)
+            right = np.where(span > 0, col + 1.0, col)
+            safe = np.where(sloped, span, 1.0)
+            t0 = np.where(sloped, np.clip((np.clip(left, lo_x[e], hi_x[e]) - xa) / safe, 0.0, 1.0), 0.0)
+            t1 = np.where(sloped, np.clip((np.clip(right, lo_x[e], hi_x[e]) - xa) / safe, 0.0, 1.0), 1.0)
+            low, high = rank == 0, rank == cols[e] - 1
+            first, last = np.where(span >= 0, low, high), np.where(span >= 0, high, low)
+            t0, t1 = np.where(first, 0.0, t0), np.where(last, 1.0, t1)
+            pa = a[e] + t0[:, None] * (b[e] - a[e])
+            pb = a[e] + t1[:, None] * (b[e] - a[e])
+            self._linear_terms(row[e], col, pa, pb, coefficient[e])
+
+    def _linear_terms(self, row, col, a, b, coefficient):
+        (xa, ya), (xb, yb) = a.T, b.T
+        d = ya - yb  # the region right of the piece, signed (−Δy)
+        u = col + 1.0
+        area = d * (u - 0.5 * (xa + xb))
+        moment_x = 0.5 * d * (u * u - (xa * xa + xa * xb + xb * xb) / 3.0)
+        moment_y = d * (0.5 * u * (ya + yb) - (2.0 * xa * ya + xa * yb + xb * ya + 2.0 * xb * yb) / 6.0)
+        c0, cx, cy = coefficient.T
+        self.direct += np.bincount(row * self.width + col, weights=c0 * area + cx * moment_x + cy * moment_y,
+                                   minlength=len(self.direct))
+        carry = row * self.stride + col + 1
+        self.acc += np.bincount(carry, weights=d * (c0 + cy * 0.5 * (ya + yb)), minlength=len(self.acc))
+        self.acc_x += np.bincount(carry, weights=d * cx, minlength=len(self.acc_x))
+
+    def result(self):
+        if not self.linear:
+            return super().result()
+        centre = np.arange(self.width) + 0.5
+        carried = np.cumsum(self.acc_x.reshape(self.height, self.stride), axis=1)[:, : self.width] * centre
+        return super().result() + carried.ravel()
