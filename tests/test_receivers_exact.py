@@ -232,13 +232,15 @@ def gpu_splat():
 
 @pytest.mark.gpu
 def test_gpu_splat_weighs_smooth_receivers_like_the_cpu(gpu_splat, sphere_case):
-    """The GPU footprint splat on the smooth sphere: per texel the CPU's result to float32
-    rounding, within 0.5% of the analytic means; smooth=False gives the CPU's facets."""
+    """The GPU footprint splat on the smooth sphere: within 0.5% of the analytic means, and per
+    texel within 0.2% of the CPU (the GPU takes the weight at each footprint ∩ texel piece's
+    centroid, the CPU linearises it over footprints that cross texels: both second order;
+    0.06% measured); smooth=False gives the CPU's facets to float32 rounding."""
     beams, receiver, reference, _ = sphere_case
     cpu = integrate_texels(beams, *receiver, 128, 64)
     gpu = gpu_splat(beams, *receiver, 128, 64)
     scale = float(cpu.irradiance.max())
-    np.testing.assert_allclose(gpu.irradiance, cpu.irradiance, rtol=1e-4, atol=2e-5 * scale)
+    np.testing.assert_allclose(gpu.irradiance, cpu.irradiance, rtol=2e-3, atol=2e-5 * scale)
     assert rel_l1(gpu.irradiance.reshape(64, 128), reference) <= 0.005
     facets = gpu_splat(beams, *receiver, 128, 64, smooth=False)
     np.testing.assert_allclose(facets.irradiance, integrate_texels(beams, *receiver, 128, 64, smooth=False).irradiance,

@@ -45,7 +45,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .polygon_coverage import CoverageAccumulator, clip_polygons, fold, polygon_areas, split_segments
+from .polygon_coverage import (
+    CoverageAccumulator,
+    LinearCoverageAccumulator,
+    clip_polygons,
+    fold,
+    polygon_areas,
+    split_segments,
+)
 from .ranges import chunks_by_weight, expand_boxes, expand_ranges
 from .shadows import reach_bias
 
@@ -107,7 +114,8 @@ def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=N
     planes = receiver_planes(uv, positions, normals, width, height)
     if not smooth:
         planes = replace(planes, smooth=np.zeros(len(planes), dtype=bool))
-    flux = CoverageAccumulator(width, height)
+    flux = LinearCoverageAccumulator(width, height) if (planes.smooth.any() or weights) else \
+        CoverageAccumulator(width, height)
     stats = {"pairs": 0, "sub_pairs": 0, "peak_pairs": 0, "bands": 0, "pair_budget": pair_budget,
              "memory_budget_bytes": pair_budget * PAIR_BYTES, "peak_bytes": 0, "split_pairs": 0}
     shadow = None
@@ -563,9 +571,13 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
 
 
 def _deposit_weighted(poly, density, rows, weigh, flux, budget=1_000_000):
-    """Polygons (n, K, 2) of uniform ``density`` (n,) times a centroid weight, cut at texel
-    lines: each piece (polygon ∩ texel square) adds density·|piece|·w(piece centroid) to its
-    texel, so a weight linear over the polygon is integrated exactly in every texel."""
+    """Polygons (n, K, 2) of uniform ``density`` (n,) times a weight w. Inside one texel: the
+    polygon's flux times w at its centroid (exact for w linear). Across texels: w linearised
+    over the polygon (its value at the centroid, its gradient by central differences ½ texel away: the
+    error is second order in the polygon's size) and integrated exactly in every texel
+    (``LinearCoverageAccumulator.add_linear``); where that linear w would turn negative at a
+    corner (a terminator crossing the polygon), or ``flux`` takes no linear densities, the
+    polygon is cut at texel lines and each piece gets density·|piece|·w(piece centroid)."""
     if not len(rows):
         return
     size = np.array([flux.width - 1, flux.height - 1])
@@ -578,6 +590,19 @@ def _deposit_weighted(poly, density, rows, weigh, flux, budget=1_000_000):
         flux.add_cells(cell[:, 1] * flux.width + cell[:, 0], density[one] * polygon_areas(poly[one]) * w)
         many = np.flatnonzero(~alone)
         poly, density, rows, lo, hi = poly[many], density[many], rows[many], lo[many], hi[many]
+    if len(rows) and hasattr(flux, "add_linear"):
+        centre = polygon_centroids(poly)
+        steps = [[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0], [0.0, 0.5], [0.0, -0.5]]  # central differences
+        w = weigh(np.tile(rows, 5), np.concatenate([centre + step for step in steps])).reshape(5, len(rows))
+        w0, gx, gy = w[0], w[1] - w[2], w[3] - w[4]
+        offset = w0 - gx * centre[:, 0] - gy * centre[:, 1]
+        corner = offset[:, None] + gx[:, None] * poly[..., 0] + gy[:, None] * poly[..., 1]
+        linear = fold(np.minimum, corner) >= 0.0
+        flux.add_linear(poly[linear], density[linear], offset[linear], gx[linear], gy[linear])
+        cut = np.flatnonzero(~linear)
+        poly, density, rows, lo, hi = poly[cut], density[cut], rows[cut], lo[cut], hi[cut]
+    if not len(rows):
+        return
     lo = np.clip(lo, 0, size).astype(np.int64)
     hi = np.clip(hi, 0, size).astype(np.int64)
     cells = (hi[:, 0] - lo[:, 0] + 1) * (hi[:, 1] - lo[:, 1] + 1)
