@@ -16,7 +16,7 @@ pytestmark = pytest.mark.blender
 
 def test_cli_bake_of_a_smooth_sphere_is_analytic(tmp_path):
     """Default bake (exact integration) at 128² texels: within 0.5% rel-L1 of the analytic means
-    (white sun of 2 W/m²; every channel; 0.01% measured); the facet deposit the bake made before
+    (white sun of 2 W/m²; every channel; 0.04% measured); the facet deposit the bake made before
     issue 20 is 2.4% off."""
     built = run_blender("-b", "--python", REPO_ROOT / "tests/scenes/smooth_sphere.py", "--", tmp_path)
     assert built.returncode == 0, built.stdout + built.stderr

@@ -33,7 +33,7 @@ def sphere_case():
 
 def test_smooth_sphere_matches_the_interpolated_normal(sphere_case):
     """A smooth-shaded 64×32 UV sphere under flat water, sun 25°: the default exact bake (128×64
-    texels) is within 0.5% rel-L1 of the texel means of H·max(0, n̂_s·(−d))/|d_z| (0.01% measured);
+    texels) is within 0.5% rel-L1 of the texel means of H·max(0, n̂_s·(−d))/|d_z| (0.015% measured);
     the facets' flat geometry (smooth=False, the method before) is ≥ 2% off (2.5%); patch areas
     are the faces' exact areas."""
     beams, receiver, reference, patch = sphere_case
@@ -47,7 +47,7 @@ def test_smooth_sphere_matches_the_interpolated_normal(sphere_case):
 
 def test_smooth_cylinder_matches_the_interpolated_normal():
     """An open smooth cylinder (48 segments, axis along x) under flat water: within 0.5% rel-L1
-    of the analytic texel means at 96×8 texels (0.02% measured; its flat facets: 3.2%)."""
+    of the analytic texel means at 96×8 texels (0.03% measured; its flat facets: 3.2%)."""
     beams, d, h = flat_water(SPHERE_LIGHT)
     receiver = open_cylinder((0.0, 0.05, -0.8), 0.3, 1.2, 48, axis=0)
     reference, _ = texel_means(*receiver, d, h, 96, 8, k=32)
