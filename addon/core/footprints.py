@@ -14,18 +14,25 @@ planar receiver triangle (plane n·x = c, n oriented with the corners' shading n
    z*(β) = (c − n·(o(β), 0)) / (n·(s(β), 1)): the footprint polygon. On a horizontal plane
    z* = z₀ and this is exactly the cross-section q(z₀), an affine image of β with uniform
    density; on a tilted one it is the first-order (straight-edged, uniform-density)
-   approximation of PHYSICS.md.
+   approximation of PHYSICS.md. Its error falls as 1/k² with k × k sub-beams: pairs on tilted
+   planes whose edges bend more than ``SPLIT_TOLERANCE`` texels are split (``split_counts``,
+   ``sub_triangles``; at most ``MAX_SPLIT`` a side), each sub-beam the beam's own rays over a
+   k⁻² share of its β triangle.
 3. Clip the footprint to the receiver triangle; spread the kept flux Φ·(kept fraction of β)
    over the footprint with uniform density and add density × overlap to each texel, all in
    texel units of the triangle's affine plane → UV map (area ratios are affine invariant).
    A footprint collapsed (to rounding) by a focus on the plane deposits its flux in the
    texel holding it if it is a point, or along it with the exact limiting (tent) profile if
-   it is a segment (a caustic line), within the triangle.
+   it is a segment (a caustic line), within the triangle. Smooth-shaded triangles (corner
+   normals that differ) weigh each polygon's flux by PHYSICS.md's smooth-shading weight at its
+   centroid, and any centroid weights given (``integrate_texels(weights=…)``, e.g. absorption)
+   likewise: exact per texel for a weight linear over the polygon (``_deposit_weighted``).
 4. Divide by each texel's patch area: Σ over triangles of |triangle ∩ texel| in UV times
    the triangle's surface-per-UV-area (m² per texel²), so a UV island's edge texels are not
    darkened; texels no triangle covers stay 0.
 
-Energy on a receiver equals the flux landing on it to rounding and no concentration cap is
+Energy on a receiver equals the flux landing on it to rounding (on flat-shaded faces; the
+smooth-shading weight re-weights it, as Cycles' shading does) and no concentration cap is
 needed. The cosine of incidence is in the footprint's area, so the ``vector`` and
 ``intensity`` accumulation modes give the same result here (both are exact on floors).
 Underwater shadows (``blocked_below``: per beam corner the height hᵢ below which its light is
