@@ -59,8 +59,9 @@ def test_smooth_cylinder_matches_the_interpolated_normal():
 
 def test_flat_shaded_faces_keep_the_facet_result_bit_for_bit():
     """A faceted sphere (three equal corner normals per face) under waves, and a tilted plane:
-    the smooth-shading weight changes nothing, bit for bit; on such faces each beam's flux is
-    conserved (the image's flux equals smooth=False's)."""
+    the smooth-shading weight changes nothing, bit for bit, also where the corner normals differ
+    by rounding (1e-8); on such faces each beam's flux is conserved (the image's flux equals
+    smooth=False's)."""
     beams = field_beams(ISSUE_FIELD, (-1.5, 1.5, -1.5, 1.5), 60, sun(SPHERE_LIGHT))
     uv, pos, _ = uv_sphere((0.0, 0.0, 0.2), 0.5, 32, 16)
     face = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0])
@@ -72,6 +73,10 @@ def test_flat_shaded_faces_keep_the_facet_result_bit_for_bit():
         off = integrate_texels(beams, uv, pos, flat, 64, 32, smooth=False, **options)
         np.testing.assert_array_equal(on.irradiance, off.irradiance)
         assert on.flux == off.flux and on.flux > 0.0
+    # corner normals that differ by rounding only (≤ FLAT_NORMALS) are a flat face too
+    noisy = flat + np.random.default_rng(1).uniform(-1e-8, 1e-8, flat.shape)
+    np.testing.assert_array_equal(integrate_texels(beams, uv, pos, noisy, 64, 32, tolerance=0.0).irradiance,
+                                  integrate_texels(beams, uv, pos, flat, 64, 32, tolerance=0.0).irradiance)
 
 
 def test_centroid_weights_integrate_linear_factors_exactly():

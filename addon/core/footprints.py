@@ -71,6 +71,7 @@ SPLIT_TOLERANCE = 0.5  # texels: sub-beams on tilted planes until the footprint'
 MAX_SPLIT = 4  # sub-beams per side at most (16 per pair)
 PAIR_BYTES = 2048  # peak memory per (beam, triangle) pair in flight, bytes (measured ≈ 2 kB)
 MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 200 000 pairs
+FLAT_NORMALS = 1e-6  # corner normals differing by no more than this (rounding of a flat face) are flat-shaded
 HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
 _BETA = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # (b₁, b₂) of the beam's corners
 
@@ -188,7 +189,8 @@ class ReceiverPlanes:
     texel_corners: (T', 3, 2) corners in texel units; texel_area: (T',) their signed area,
     texel²; m2_per_texel: (T',) surface area per unit texel area, m².
     corner_normals: (T', 3, 3) the corners' shading normals; smooth: (T',) True where they
-    differ (a smooth-shaded face; a flat-shaded one has three equal corner normals).
+    differ by more than ``FLAT_NORMALS`` (a smooth-shaded face; a flat-shaded one has three
+    equal corner normals).
     """
 
     index: np.ndarray
@@ -244,7 +246,7 @@ def receiver_planes(uv, positions, normals, width, height):
     origin = corners[:, 0] - np.einsum("tij,tj->ti", to_texel, p[:, 0])
     return ReceiverPlanes(index, p, normal, np.sum(normal * p[:, 0], axis=1), to_texel, origin,
                           corners, 0.5 * texel_area2, area2 / np.abs(texel_area2), corner_normals,
-                          ~np.all(corner_normals == corner_normals[:, :1], axis=(1, 2)))
+                          np.abs(corner_normals - corner_normals[:, :1]).max(axis=(1, 2), initial=0.0) > FLAT_NORMALS)
 
 
 def deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow=None, weights=(), tolerance=SPLIT_TOLERANCE,

@@ -81,7 +81,10 @@ def pack_triangles(planes):
     texels[:, 2, :3], texels[:, 2, 3] = planes.to_texel[:, 1], planes.texel_origin[:, 1]
     texels[:, 3] = planes.texel_corners[:, :2].reshape(count, 4)
     texels[:, 4, :2], texels[:, 4, 2] = planes.texel_corners[:, 2], np.sign(planes.texel_area)
-    normals = planes.corner_normals.reshape(count, 9)
+    # flat-shaded triangles get three equal normals, so the shader's test (any corner differs)
+    # is the CPU's ``smooth`` flag
+    normals = np.where(planes.smooth[:, None, None], planes.corner_normals, planes.corner_normals[:, :1])
+    normals = normals.reshape(count, 9)
     texels[:, 4, 3], texels[:, 5], texels[:, 6] = normals[:, 8], normals[:, :4], normals[:, 4:8]
     return texture_rows(texels.reshape(-1, 4).astype(np.float32), TRI_TEX_WIDTH)
 
