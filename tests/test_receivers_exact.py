@@ -172,7 +172,6 @@ def test_tilted_plane_under_waves_matches_photons():
     errors = [rel_l1(integrate_texels(beams, *receiver, 96, 96, **o).irradiance.reshape(48, 2, 48, 2)
                      .mean(axis=(1, 3)), photons) for o in ({}, {"tolerance": 0.0})]
     assert photons.max() > 4.0 * photons.mean()
-    print("tilted", errors)
     assert errors[0] <= 0.025 and errors[0] <= errors[1] * 1.001, errors
 
 

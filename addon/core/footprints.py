@@ -396,7 +396,8 @@ class PolygonSites:
     to its receiver triangle; a collapsed footprint's point, or its segment's middle):
 
     beam: (m,) rows of the ``beams`` integrated; triangle: (m,) rows of the receiver's input
-    triangles; point: (m, 3) the polygon's centroid on the triangle's plane, m (water frame);
+    triangles; point: (m, 3) the polygon's centroid on the triangle's plane, m (water frame; for
+    a polygon that crosses texels also points ½ texel from it, for the weight's gradient);
     barycentric: (m, 3) of that point in the triangle; direction: (m, 3) unit direction the
     light travels there (the beam's ray through its kept part's β centroid); texel: (m, 2) the
     centroid in texel units; surface_height: (m,) height of that ray's water point, m;
