@@ -297,6 +297,13 @@ def explain_lines(record):
     """The plan of a frame's record as lines: each stage, what it did or why it was left out."""
     lines = [f"{stage}: {what}" for stage, what in record.get("plan", {}).items()]
     lines += [f"{stage}: {what}" for stage, what in record.get("passes", {}).items()]
+    for name, entry in record.get("receivers", {}).items():
+        stats = entry.get("integration")
+        if stats:
+            mib = 2 ** 20
+            lines.append(f"integration: {name}: {stats['pairs']} beam-triangle pairs in {stats['bands']} band(s), "
+                         f"at most {stats['peak_pairs']} at once (budget {stats['pair_budget']} pairs, "
+                         f"{stats['memory_budget_bytes'] / mib:.0f} MiB; peak {stats['peak_bytes'] / mib:.0f} MiB)")
     return lines
 
 
@@ -366,6 +373,8 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         written.append(path)
         pause_at("inside", frame)
         entry = {"exr": path, "samples": baked.samples, "max_irradiance": float(image.max(initial=0.0))}
+        if baked.stats:
+            entry["integration"] = plain(baked.stats)
         if clipped:
             entry["half_clipped"] = clipped
         if settings.png16:

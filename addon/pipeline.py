@@ -10,7 +10,7 @@ read the state, so they cannot drift apart and redrawing costs no per-frame work
 
 import contextlib
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -118,6 +118,7 @@ class UVImage:
     image: np.ndarray
     samples: int
     timing: dict
+    stats: dict = field(default_factory=dict)  # exact CPU integration: its pairs, bands and memory (``TexelIntegral``)
 
 
 def draw_uv(state, index, resolution, samples=1, mode="vector", backend="cpu", integration="exact",
@@ -141,7 +142,8 @@ def draw_uv(state, index, resolution, samples=1, mode="vector", backend="cpu", i
         mirrored = _draw_uv_light(state.reflected, index, resolution, samples, mode, backend, integration,
                                   band_samples)
         timing = {k: baked.timing[k] + mirrored.timing[k] for k in baked.timing}
-        baked = UVImage(baked.image + mirrored.image, max(baked.samples, mirrored.samples), timing)
+        stats = {**baked.stats, **{f"reflected_{k}": v for k, v in mirrored.stats.items()}}
+        baked = UVImage(baked.image + mirrored.image, max(baked.samples, mirrored.samples), timing, stats)
     return baked
 
 
@@ -221,7 +223,7 @@ def _draw_uv_exact(state, index, resolution, backend):
     image = result.irradiance[:, None] * np.asarray(state.beams.colour, dtype=np.float64)[None, :]
     texels = int(np.count_nonzero(result.patch_area))
     return UVImage(image.reshape(resolution, resolution, 3), texels,
-                   {"raster": 0.0, "irradiance": time.perf_counter() - started})
+                   {"raster": 0.0, "irradiance": time.perf_counter() - started}, dict(getattr(result, "stats", {})))
 
 
 def draw_view(state, view, mode="vector", shaded=False, ambient=0.0, culling="hierarchical", **options):

@@ -80,6 +80,7 @@ def test_cli_bake_casts_the_shadows_above_and_under_the_water(pool_bake, photons
     plan = dict(line.split(": ", 4)[3:] for line in stdout.splitlines()
                 if line.startswith("caustic_volumes: plan: frame 1: "))
     assert "'rays'" in plan["light_visibility"] and "'rays'" in plan["underwater_shadows"], plan
+    assert "budget 200000 pairs" in plan["integration"] and "MiB" in plan["integration"]  # the memory it may use
     report = json.loads((out / "bake.json").read_text())
     assert (report["water"], report["light"], report["receivers"]) == ("Pool Surface", "Sun", ["Floor"])
 
