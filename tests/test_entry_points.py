@@ -87,20 +87,25 @@ def test_cli_bake_casts_the_shadows_above_and_under_the_water(pool_bake, photons
 
 def test_cli_render_casts_the_shadows(artist_blend, photons, tmp_path):
     """`render --scene Pool --camera Under` (orthographic, 128² pixels over the floor, just under the
-    water): pixels off the ball's silhouette within 1% of the photons' mean, rel-L1 ≤ 2.5% over the
-    32² blocks that miss the ball (point samples at pixel centres against bins)."""
+    water; point samples at pixel centres against bins) against the photons with the box and ball."""
     shadowed, _ = photons
     out = tmp_path / "under.exr"
     result = cli("render", artist_blend, "--scene", "Pool", "--camera", "Under", "--frame", "1", "--out", out)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "underwater shadows: " in result.stdout and "rays" in result.stdout
-    image = read_exr(out)[..., 0]
+    assert_matches_off_the_ball(read_exr(out)[..., 0], shadowed)
+
+
+def assert_matches_off_the_ball(irradiance, shadowed):
+    """A 128² view of the floor from the camera Under against the photons: the mean over pixels off
+    the ball's silhouette (the camera sees the ball there) within 1%, rel-L1 ≤ 2.5% over the 32²
+    blocks that miss it."""
     centres = -1.5 + (np.arange(128) + 0.5) * 3.0 / 128
     x, y = np.meshgrid(centres, centres)
-    floor = np.hypot(x - 0.2, y + 0.1) > 0.25  # the camera sees the ball, not the floor, inside
-    assert abs(image[floor].mean() / shadowed[floor].mean() - 1.0) < 0.01
+    floor = np.hypot(x - 0.2, y + 0.1) > 0.25
+    assert abs(irradiance[floor].mean() / shadowed[floor].mean() - 1.0) < 0.01
     whole = coarse(floor.astype(float)) == 1.0
-    assert rel_l1(coarse(image)[whole], coarse(shadowed)[whole]) < 0.025
+    assert rel_l1(coarse(irradiance)[whole], coarse(shadowed)[whole]) < 0.025
 
 
 def test_the_scene_flag_picks_the_scene_and_names_them_when_wrong(artist_blend, tmp_path):
@@ -191,3 +196,23 @@ def test_panel_settings_round_trip_through_bake_json_resume_and_workers(artist_b
     names = [f"Floor/{frame:04d}.{ext}" for frame in (1, 2) for ext in ("exr", "png")]
     _, mismatch, errors = filecmp.cmpfiles(panel_out, workers_out, names, shallow=False)
     assert mismatch == [] and errors == []
+
+
+SNAPSHOT = """
+import bpy, sys
+args = sys.argv[sys.argv.index('--') + 1:]
+bpy.ops.wm.open_mainfile(filepath=args[0])
+bpy.context.window.scene = bpy.data.scenes['Pool']
+print('RESULT', bpy.ops.caustics.preview_snapshot(filepath=args[1]))
+"""
+
+
+@pytest.mark.gpu
+def test_preview_snapshot_casts_the_shadows(artist_blend, photons, tmp_path):
+    """The preview's snapshot operator from the Pool's camera (radiance R·(K_a + E)/π, R = 0.8 for a
+    floor without a material, K_a = 0): E as the render's, against the photons with the box and ball."""
+    shadowed, _ = photons
+    out = tmp_path / "snapshot.exr"
+    taken = run_blender("-b", "--python-expr", SNAPSHOT, "--", artist_blend, out)
+    assert "RESULT {'FINISHED'}" in taken.stdout, taken.stdout + taken.stderr
+    assert_matches_off_the_ball(read_exr(out)[..., 0] * np.pi / 0.8, shadowed)
