@@ -98,6 +98,13 @@ def test_a_changed_scene_invalidates_the_frames_it_affects(pool, tmp_path):
     assert result.returncode == 0 and json.loads((out / "bake.json").read_text())["reused"] == []
 
 
+def _interruptible():
+    """In the child before exec: Ctrl-C's default action, as a terminal's foreground job has it. A test
+    runner started in the background by a non-interactive shell ignores SIGINT, and a child inherits
+    that (Python then installs no KeyboardInterrupt handler), so the bake would never see the signal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_paused(pool, out, where, frame, tmp_path):
     """A bake of frames 1–6 that stops at a known point (``addon.test_hooks``: ``where`` at
     ``frame``) and waits there; returns the process once it is waiting (its marker file exists)."""
@@ -105,7 +112,7 @@ def _start_paused(pool, out, where, frame, tmp_path):
     env = {**os.environ, "CAUSTIC_VOLUMES_TEST_PAUSE": f"{where}:{frame}:{marker}"}
     process = subprocess.Popen([BLENDER, "--command", "caustic_volumes", "bake", str(pool), "--frames", "1-6",
                                 "--out", str(out), *OPTIONS], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, env=env, cwd=str(REPO_ROOT))
+                               text=True, env=env, cwd=str(REPO_ROOT), preexec_fn=_interruptible)
     while not marker.exists():  # the bake blocks at the pause, however busy the machine is
         if process.poll() is not None:
             raise AssertionError(f"the bake ended before its pause: {process.communicate()}")
