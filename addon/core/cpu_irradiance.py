@@ -22,12 +22,19 @@ at the point's barycentrics b: a partly blocked beam fades linearly across its c
 bias = ``shadows.reach_bias(positions)`` (4·10⁻⁶ of the points' largest |coordinate|). Pairs
 with no corner blocked keep H exactly (the weight is not formed), so heights of −inf
 everywhere give bit for bit the unshadowed result.
+
+Water as a medium (``medium``, a ``core.medium.Medium``): each pair's H is multiplied per channel
+by exp(−σ_t·L), L = (z_surface − z)/|d_z| the refracted ray's path in the water, with z_surface =
+Σ bᵢ·pᵢ.z and d the interpolated direction at the point (PHYSICS.md, "Water as a medium"). The
+sums are then per channel: V (P, 3 channels, 3 axes) and Σ H (P, 3). A clear medium (or None)
+takes the code path of before, bit for bit.
 """
 
 import numpy as np
 
 from .beams import EDGES
 from .candidates import PAIR_BUDGET, PointGrid, beams_reaching_rows
+from .medium import beam_transmittance
 from .shadows import reach_bias
 
 VECTOR, INTENSITY = "vector", "intensity"
@@ -35,7 +42,7 @@ MODES = (VECTOR, INTENSITY)
 
 
 def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=PAIR_BUDGET, prefiltered=False,
-                         blocked_below=None):
+                         blocked_below=None, medium=None):
     """Irradiance (P, 3) RGB, W/m², at ``positions`` (P, 3) with unit ``normals`` (P, 3).
 
     mode: ``vector`` sums flux-scaled light vectors and takes max(0, N·V) (exact on
@@ -44,24 +51,29 @@ def irradiance_at_points(beams, positions, normals, mode=VECTOR, pair_budget=PAI
     blocked_below: (M, 3) heights (m) below which each beam corner's light is blocked for
         these points (``RefractedReach.corner_heights(rows, receiver)`` of the beams passed),
         or None (no underwater shadows); see the module docstring.
+    medium: a ``core.medium.Medium`` absorbing along the beams (None or clear: none).
     """
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
     vectors, density = light_sums(beams, positions, pair_budget, prefiltered, blocked_below,
-                                  want_vectors=mode == VECTOR)
+                                  want_vectors=mode == VECTOR, medium=medium)
     return resolve_irradiance(beams, vectors, density, normals, mode)
 
 
-def light_sums(beams, positions, pair_budget=PAIR_BUDGET, prefiltered=False, blocked_below=None, want_vectors=True):
+def light_sums(beams, positions, pair_budget=PAIR_BUDGET, prefiltered=False, blocked_below=None, want_vectors=True,
+               medium=None):
     """Per point: V = Σ H·(−d)/|d.z| (P, 3) and Σ H (P,) over the beams containing it,
     per unit light colour (W/m²). ``prefiltered``: the beams were already culled to the
     points' box (e.g. by the frame's hierarchy), so the flat box test is skipped.
     ``blocked_below``: (M, 3) corner heights aligned with ``beams`` (see ``irradiance_at_points``);
-    ``want_vectors`` False: V is left 0 (intensity mode needs only Σ H)."""
+    ``want_vectors`` False: V is left 0 (intensity mode needs only Σ H). ``medium``: a non-clear
+    ``Medium`` makes the sums per channel, V (P, 3, 3) and Σ H (P, 3), each beam's H times its
+    transmittance exp(−σ_t·L) to the point."""
     positions = np.asarray(positions, dtype=np.float64)
     count = len(positions)
-    vectors = np.zeros((count, 3))
-    density = np.zeros(count)
+    medium = None if medium is None or medium.clear else medium
+    vectors = np.zeros((count, 3)) if medium is None else np.zeros((count, 3, 3))
+    density = np.zeros(count) if medium is None else np.zeros((count, 3))
     blocked = None if blocked_below is None else np.asarray(blocked_below, dtype=np.float64).reshape(len(beams), 3)
     if len(beams) and count and not prefiltered:
         rows = beams_reaching_rows(beams, positions)
@@ -73,7 +85,8 @@ def light_sums(beams, positions, pair_budget=PAIR_BUDGET, prefiltered=False, blo
         grid = PointGrid(beams, positions)
         for chunk in grid.beam_chunks(pair_budget):
             beam_idx, point_idx = grid.candidate_pairs(chunk)
-            _accumulate(beams, positions, beam_idx, point_idx, vectors if want_vectors else None, density, shadow)
+            _accumulate(beams, positions, beam_idx, point_idx, vectors if want_vectors else None, density, shadow,
+                        medium)
     return vectors, density
 
 
@@ -85,9 +98,17 @@ def lit_share(barycentrics, z, heights, bias):
 
 
 def resolve_irradiance(beams, vectors, density, normals, mode):
-    """RGB irradiance (P, 3) from the light sums, for either accumulation mode."""
+    """RGB irradiance (P, 3) from the light sums, for either accumulation mode; per-channel sums
+    (a medium: V (P, 3, 3), Σ H (P, 3)) give each channel from its own sum."""
     normals = np.asarray(normals, dtype=np.float64)
     colour = np.asarray(beams.colour, dtype=np.float64)
+    if np.ndim(density) == 2:
+        if mode == VECTOR:
+            cosine = np.maximum(0.0, np.einsum("pj,pcj->pc", normals, vectors))
+            return cosine * colour[None, :]
+        flat = -beams.flat_direction
+        flat_cos = np.maximum(0.0, normals @ flat) / max(abs(flat[2]), 1e-6)
+        return density * flat_cos[:, None] * colour[None, :]
     if mode == VECTOR:
         cosine = np.maximum(0.0, np.sum(normals * vectors, axis=1))
         return cosine[:, None] * colour[None, :]
@@ -96,9 +117,10 @@ def resolve_irradiance(beams, vectors, density, normals, mode):
     return (density * flat_cos)[:, None] * colour[None, :]
 
 
-def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density, shadow=None):
+def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density, shadow=None, medium=None):
     """Exact inside test and irradiance for candidate pairs; adds into the sums. ``shadow``:
-    (blocked_below (M, 3), bias) or None."""
+    (blocked_below (M, 3), bias) or None; ``medium``: a non-clear ``Medium`` (per-channel sums)
+    or None."""
     top = beams.top[beam_idx]  # (n, 3, 3)
     dirs = beams.directions[beam_idx]
     ids = beams.vertex_ids[beam_idx]
@@ -137,6 +159,9 @@ def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density, s
     if shadow is not None:
         h = h * lit_share(bary, x[:, 2], shadow[0][beam_idx[keep]], shadow[1])
     count = len(positions)
+    if medium is not None:
+        _accumulate_medium(medium, bary, top, dirs, x, pidx, h, count, light_vectors, density)
+        return
     density += np.bincount(pidx, weights=h, minlength=count)
     if light_vectors is None:  # intensity mode: Σ H is all it needs
         return
@@ -145,3 +170,17 @@ def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density, s
     scale = h / np.maximum(-d[:, 2], 1e-6)
     for axis in range(3):
         light_vectors[:, axis] += np.bincount(pidx, weights=-d[:, axis] * scale, minlength=count)
+
+
+def _accumulate_medium(medium, bary, top, dirs, x, pidx, h, count, light_vectors, density):
+    """Per-channel sums for pairs already inside: H times exp(−σ_t·L) (``medium.beam_transmittance``)."""
+    d = np.einsum("nk,nkj->nj", bary, dirs)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    dz = np.maximum(-d[:, 2], 1e-6)
+    weighted = h[:, None] * beam_transmittance(medium, bary, top[:, :, 2], x[:, 2], dz)  # (n, 3)
+    for channel in range(3):
+        density[:, channel] += np.bincount(pidx, weights=weighted[:, channel], minlength=count)
+        if light_vectors is not None:
+            scale = weighted[:, channel] / dz
+            for axis in range(3):
+                light_vectors[:, channel, axis] += np.bincount(pidx, weights=-d[:, axis] * scale, minlength=count)
