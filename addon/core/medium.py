@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .beams import EDGES
 from .errors import CausticInputError
 
 CHANNELS = 3
@@ -175,3 +176,201 @@ def unlit_by_medium(medium, water_z_min, receiver_name, receiver_z_max):
         return (f"{receiver_name}: the water's medium absorbs its light (σ_t = {sigma} /m over at least "
                 f"{length:.3g} m of water leaves less than {DARK:g} of it in every channel)")
     return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Light shafts: single scattering along view rays (CPU reference of gpu_backend/shafts.py)
+
+def view_entry(origins, directions, surface_z=0.0):
+    """(R,) the distance s (m) at which each view ray x(s) = o + s·v̂ enters the water below the
+    mean plane z = ``surface_z``: 0 for a camera under it, FAR for a ray that never goes down into it."""
+    o_z = np.asarray(origins, dtype=np.float64)[:, 2]
+    v_z = np.asarray(directions, dtype=np.float64)[:, 2]
+    above = o_z > surface_z
+    with np.errstate(divide="ignore", invalid="ignore"):
+        entry = np.where(v_z < 0.0, (o_z - surface_z) / np.where(v_z < 0.0, -v_z, 1.0), FAR)
+    return np.where(above, np.minimum(entry, FAR), 0.0)
+
+
+def view_transmittance(medium, origins, directions, s_max, surface_z=0.0):
+    """(R, 3) exp(−σ_t·s_w): what reaches the camera of the radiance leaving the point where each
+    view ray ends (s_max, m), s_w its path below the mean plane z = ``surface_z`` (the receivers'
+    caustics seen through the water)."""
+    entry = view_entry(origins, directions, surface_z)
+    return medium.transmittance(np.maximum(np.asarray(s_max, dtype=np.float64) - entry, 0.0))
+
+
+def _gauss(nodes):
+    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    return x, w
+
+
+def _quadratic_roots(c0, c1, c2):
+    """(n, 2) real roots of c0 + c1·s + c2·s² (NaN where none); the stable form, so c2 = 0 gives
+    the linear root in the second column."""
+    disc = c1 * c1 - 4.0 * c2 * c0
+    ok = disc >= 0.0
+    root = np.sqrt(np.where(ok, disc, 0.0))
+    q = -0.5 * (c1 + np.where(c1 >= 0.0, root, -root))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.where(ok & (c2 != 0.0), q / np.where(c2 != 0.0, c2, 1.0), np.nan)
+        r2 = np.where(ok & (q != 0.0), c0 / np.where(q != 0.0, q, 1.0), np.nan)
+    return np.stack([r1, r2], axis=1)
+
+
+def _ray_beam_terms(beams, rows, o, v):
+    """Per pair (ray o, v; beam ``rows``): A_i, B_i (n, 3, 2) with q_i(z(s)) − x(s).xy = A_i + s·B_i."""
+    offset, slope = beams.offset[rows], beams.slope[rows]
+    a = offset + slope * o[:, None, 2:3] - o[:, None, :2]
+    b = slope * v[:, None, 2:3] - v[:, None, :2]
+    return a, b
+
+
+def _cross(p, q):
+    return p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
+
+
+def _edges_at(a, b, s):
+    """(n, k, 3) edge functions e_k at parameters s (n, k) of pairs with terms a, b (n, 3, 2)."""
+    r = a[:, None] + s[..., None, None] * b[:, None]  # (n, k, 3, 2)
+    return np.stack([_cross(r[:, :, i], r[:, :, j]) for i, j in EDGES], axis=-1)
+
+
+def segment_pieces(beams, rows, origins, directions, s_lo, s_hi, z_lo):
+    """The pieces of each pair's view ray inside its beam (exact for the linear cross-section).
+
+    Pairs: beam ``rows`` (n,) and rays (n, 3) origins, unit directions, over s ∈ [s_lo, s_hi] (n,)
+    (m), the beam drawn down to z_lo (n,) m and up to the plane of its water triangle. Returns
+    (start, stop) (n, 7) with stop ≤ start where a piece is empty: the sub-intervals between the
+    roots of the three quadratic edge functions that lie inside all three."""
+    o, v = origins, directions
+    top = beams.top[rows]
+    normal = np.cross(top[:, 1] - top[:, 0], top[:, 2] - top[:, 0])
+    normal *= np.where(normal[:, 2:3] < 0.0, -1.0, 1.0)
+    alpha = np.sum(normal * (o - top[:, 0]), axis=1)
+    beta = np.sum(normal * v, axis=1)  # below the top plane: alpha + beta·s ≤ 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cut = -alpha / np.where(beta != 0.0, beta, 1.0)
+        lo = np.where(beta < 0.0, np.maximum(s_lo, cut), s_lo)
+        hi = np.where(beta > 0.0, np.minimum(s_hi, cut), s_hi)
+        hi = np.where((beta == 0.0) & (alpha > 0.0), -np.inf, hi)
+        cut = (z_lo - o[:, 2]) / np.where(v[:, 2] != 0.0, v[:, 2], 1.0)  # z ≥ z_lo
+    lo = np.where(v[:, 2] > 0.0, np.maximum(lo, cut), lo)
+    hi = np.where(v[:, 2] < 0.0, np.minimum(hi, cut), hi)
+    hi = np.where((v[:, 2] == 0.0) & (o[:, 2] < z_lo), -np.inf, hi)
+    a, b = _ray_beam_terms(beams, rows, o, v)
+    roots = []
+    for i, j in EDGES:
+        c0 = _cross(a[:, i], a[:, j])
+        c1 = _cross(a[:, i], b[:, j]) + _cross(b[:, i], a[:, j])
+        c2 = _cross(b[:, i], b[:, j])
+        roots.append(_quadratic_roots(c0, c1, c2))
+    cuts = np.concatenate(roots, axis=1)  # (n, 6)
+    cuts = np.where(np.isfinite(cuts), np.clip(cuts, lo[:, None], np.maximum(hi, lo)[:, None]), lo[:, None])
+    points = np.sort(np.concatenate([lo[:, None], cuts, np.maximum(hi, lo)[:, None]], axis=1), axis=1)  # (n, 8)
+    start, stop = points[:, :-1], points[:, 1:]
+    e = _edges_at(a, b, 0.5 * (start + stop))
+    inside = (np.all(e > 0.0, axis=2) | np.all(e < 0.0, axis=2)) & (stop > start)
+    return start, np.where(inside, stop, start)
+
+
+def _integrand(beams, rows, o, v, s, entry, medium):
+    """(n, k, 3) σ_s·p·E⊥·exp(−σ_t·(L_b + s_w)) per unit light colour at parameters s (n, k)."""
+    a, b = _ray_beam_terms(beams, rows, o, v)
+    e = _edges_at(a, b, s)  # (n, k, 3)
+    area2 = e.sum(axis=2)
+    bary = e / np.where(area2 != 0.0, area2, 1.0)[..., None]
+    area = np.maximum(0.5 * np.abs(area2), beams.area_floor()[rows][:, None])
+    h = beams.power[rows][:, None] / area
+    d = np.einsum("nki,nij->nkj", bary, beams.directions[rows])
+    d /= np.maximum(np.linalg.norm(d, axis=2, keepdims=True), 1e-300)
+    dz = np.maximum(-d[..., 2], MIN_DZ)
+    z = o[:, None, 2] + s * v[:, None, 2]
+    surface = np.einsum("nki,ni->nk", bary, beams.top[rows][:, :, 2])
+    length = np.maximum(surface - z, 0.0) / dz + np.maximum(s - entry[:, None], 0.0)
+    phase = henyey_greenstein(-np.einsum("nkj,nj->nk", d, v), medium.anisotropy)
+    scattering = np.asarray(medium.scattering, dtype=np.float64)
+    value = (h / dz * phase)[..., None] * scattering * np.exp(-length[..., None] * medium.extinction)
+    return np.where((area2 != 0.0)[..., None], value, 0.0)
+
+
+def shaft_pairs(beams, origins, directions, s_lo, s_hi, z_lo):
+    """Candidate (ray, beam) pairs whose segment [s_lo, s_hi] meets the beam's box between z_lo
+    and its top (slab test, vectorised per chunk of rays). Returns (ray_idx, beam_idx)."""
+    top_z = beams.top[:, :, 2].max(axis=1)
+    q_lo = beams.cross_section(z_lo)
+    q_hi = beams.cross_section(top_z)
+    q = np.concatenate([q_lo, q_hi], axis=1)
+    box_lo = np.column_stack([q.min(axis=1), np.full(len(beams), z_lo)])
+    box_hi = np.column_stack([q.max(axis=1), top_z])
+    rays, found = [], []
+    step = max(1, 4_000_000 // max(len(beams), 1))
+    for r0 in range(0, len(origins), step):
+        o, v = origins[r0:r0 + step, None, :], directions[r0:r0 + step, None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / np.where(v != 0.0, v, 1e-300)
+            t0, t1 = (box_lo[None] - o) * inv, (box_hi[None] - o) * inv
+        near = np.maximum(np.minimum(t0, t1).max(axis=2), s_lo[r0:r0 + step, None])
+        far = np.minimum(np.maximum(t0, t1).min(axis=2), s_hi[r0:r0 + step, None])
+        ray, beam = np.nonzero(near <= far)
+        rays.append(ray + r0)
+        found.append(beam)
+    return np.concatenate(rays), np.concatenate(found)
+
+
+def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_bottom=None, nodes=GAUSS_NODES,
+                   pair_budget=100_000):
+    """In-scattered radiance (R, 3) RGB, W·m⁻²·sr⁻¹, along view rays: the module docstring's L_v.
+
+    beams: a ``BeamSet`` in water space; origins (R, 3) m and unit directions (R, 3) of the view
+    rays (the eye, or for an orthographic camera the near plane's point); s_max (R,) m, where
+    each ray ends on a receiver or occluder (``FAR`` for none); medium: a ``Medium`` (nothing is
+    scattered when σ_s = 0); surface_z: the water's mean plane (m), from which the view ray's own
+    path in the water is counted; z_bottom: the beams' lowest height (m; default: the lowest
+    end of the rays' segments, so the beams reach every point the rays do).
+    nodes: Gauss–Legendre nodes per inside piece; pair_budget: pairs evaluated at once.
+    """
+    origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    count = len(origins)
+    out = np.zeros((count, 3))
+    if not count or not len(beams) or not medium.scatters:
+        return out
+    s_max = np.minimum(np.broadcast_to(np.asarray(s_max, dtype=np.float64), (count,)), FAR)
+    top = float(beams.top[:, :, 2].max())
+    v_z = directions[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        to_top = (top - origins[:, 2]) / np.where(v_z != 0.0, v_z, 1.0)
+    s_lo = np.where((origins[:, 2] > top) & (v_z < 0.0), to_top, 0.0)
+    s_lo = np.where((origins[:, 2] > top) & (v_z >= 0.0), FAR, s_lo)
+    s_hi = np.where((origins[:, 2] <= top) & (v_z > 0.0), np.minimum(s_max, to_top), s_max)
+    if z_bottom is None:
+        ends = origins[:, 2] + np.where(np.isfinite(s_hi) & (s_hi < FAR), s_hi, 0.0) * v_z
+        z_bottom = float(min(ends.min(), origins[:, 2].min()))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        to_bottom = (z_bottom - origins[:, 2]) / np.where(v_z < 0.0, v_z, -1.0)
+    s_hi = np.where(v_z < 0.0, np.minimum(s_hi, to_bottom), s_hi)
+    live = s_hi > s_lo
+    if not live.any():
+        return out
+    ray_idx, beam_idx = shaft_pairs(beams, origins, directions, np.where(live, s_lo, FAR),
+                                    np.where(live, s_hi, -FAR), float(z_bottom))
+    entry = view_entry(origins, directions, surface_z)
+    xi, wi = _gauss(nodes)
+    colour = np.asarray(beams.colour, dtype=np.float64)
+    for p0 in range(0, len(ray_idx), pair_budget):
+        r, m = ray_idx[p0:p0 + pair_budget], beam_idx[p0:p0 + pair_budget]
+        o, v = origins[r], directions[r]
+        start, stop = segment_pieces(beams, m, o, v, s_lo[r], s_hi[r], np.full(len(r), float(z_bottom)))
+        pair, piece = np.nonzero(stop > start)
+        if not len(pair):
+            continue
+        half = 0.5 * (stop[pair, piece] - start[pair, piece])
+        mid = 0.5 * (stop[pair, piece] + start[pair, piece])
+        s = mid[:, None] + half[:, None] * xi[None, :]
+        rows = m[pair]
+        value = _integrand(beams, rows, o[pair], v[pair], s, entry[r[pair]], medium)  # (n, nodes, 3)
+        total = np.einsum("nkc,k->nc", value, wi) * half[:, None]
+        for c in range(3):
+            out[:, c] += np.bincount(r[pair], weights=total[:, c], minlength=count)
+    return out * colour[None, :]
