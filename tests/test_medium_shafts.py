@@ -86,3 +86,29 @@ def test_view_path_attenuation_from_above():
     v = np.array([[math.sqrt(0.5), 0.0, -math.sqrt(0.5)]])
     t = view_transmittance(medium, o, v, np.array([3.0 * math.sqrt(2.0)]))
     assert np.allclose(t, np.exp(-medium.extinction * 2.0 * math.sqrt(2.0)))
+
+
+def test_waves_against_the_ray_marching_reference():
+    """Waves (the photon tests' field), sun 25°/30°, a camera under the water: 8 view rays 0.8 m
+    long at 0.3–0.8 m depth, horizontal and 17° down, σ_a pure water, σ_s 0.1, g 0.5. The beam
+    integral (120² mesh) against the independent ray-marching photon reference (300k photons,
+    kernel 15 mm, step 8 mm): rel-L1 over rays ≤ 2% and every ray within 4% (measured 0.3% and
+    1.2% with 12 rays; 0.2% and 0.5% with 10⁶ photons, 10 mm kernel, 4 mm steps)."""
+    from test_beams_vs_photons import EXTENT, FIELD, TO_LIGHT
+
+    from reference.shaft_march import march, photons
+
+    rng = np.random.default_rng(0)
+    count = 8
+    angle = rng.uniform(0.0, 2.0 * np.pi, count)
+    v_z = np.where(np.arange(count) % 3 == 0, -0.3, 0.0)
+    v = np.column_stack([np.cos(angle) * np.sqrt(1 - v_z ** 2), np.sin(angle) * np.sqrt(1 - v_z ** 2), v_z])
+    centre = np.column_stack([rng.uniform(-0.2, 0.2, (count, 2)), -rng.uniform(0.3, 0.8, count)])
+    o, s_max = centre - 0.4 * v, np.full(count, 0.8)
+    medium = check_medium(PURE, 0.1, 0.5)
+    lines = photons(FIELD, EXTENT, TO_LIGHT, 1.0, IOR, 300_000, seed=2)
+    reference = march(lines, o, v, s_max, medium.absorption, medium.scattering, medium.anisotropy, 0.015, 0.008)
+    got = shaft_radiance(field_beams(FIELD, EXTENT, 120, sun(TO_LIGHT)), o, v, s_max, medium)
+    assert np.all(reference > 0)
+    assert np.abs(got - reference).sum() / np.abs(reference).sum() <= 0.02
+    assert np.max(np.abs(got / reference - 1.0)) <= 0.04
