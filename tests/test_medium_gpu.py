@@ -58,3 +58,81 @@ def test_gpu_gather_absorption_matches_cpu_under_waves(gather):
     for c in range(3):
         assert rel_l1(gpu[:, c], cpu[:, c]) <= 1e-2
     assert np.all(np.isfinite(gpu))
+
+
+@pytest.fixture(scope="module")
+def shafts():
+    from addon.gpu_backend import require_gpu, screen, shafts
+
+    require_gpu()
+    return shafts, screen
+
+
+def quad(name, corners, normal):
+    from addon.core.scene_data import ReceiverMesh
+
+    c = np.asarray(corners, float)
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    tris = np.array([[0, 1, 2], [0, 2, 3]])
+    return ReceiverMesh(name, uv[tris], c[tris], np.tile(normal, (2, 3, 1)).astype(float), np.array([0.8, 0.8, 0.8]))
+
+
+def ortho_along_x(eye, half_width, half_height, near, far):
+    """Orthographic camera at ``eye`` looking along +x (up +z): water space → clip, float64."""
+    from addon.core.hierarchy import look_at_matrix
+
+    proj = np.diag([1.0 / half_width, 1.0 / half_height, -2.0 / (far - near), 1.0])
+    proj[2, 3] = -(far + near) / (far - near)
+    return proj @ look_at_matrix(eye, np.asarray(eye) + [1.0, 0.0, 0.0])
+
+
+def test_gpu_shafts_flat_water_are_analytic(shafts):
+    """Horizontal orthographic camera in flat water (rows 0.4–0.6 m down), a wall 3 m from the
+    camera's plane, sun 30°, pure-water absorption, σ_s = (0.05, 0.1, 0.2), g = 0.6: every pixel within
+    3% of σ_s·p·E⊥₀·exp(−σ_t·h/cos θ_t)·(1 − exp(−σ_t·D))/σ_t at its own depth h (analytic)."""
+    from test_medium_shafts import analytic
+
+    module, _ = shafts
+    beams = field_beams(WaveField.flat(), (-3.0, 3.0, -3.0, 3.0), 31, sun(sun_to_light(30.0), 2.0, (1.0, 0.8, 0.6)))
+    wall = quad("Wall", [[1.5, 1.5, -1.5], [1.5, -1.5, -1.5], [1.5, -1.5, -0.01], [1.5, 1.5, -0.01]], [-1, 0, 0])
+    eye = np.array([-1.5, 0.0, -0.5])
+    width, height = 64, 16
+    vp = ortho_along_x(eye, 1.0, 0.1, 0.0, 10.0)
+    medium = check_medium(SIGMA, (0.05, 0.1, 0.2), 0.6)
+    result = module.render_shafts(beams, [wall], vp, eye, width, height, medium)
+    image = result.image.reshape(height, width, 3)
+    depth = 0.5 - 0.1 * ((np.arange(height) + 0.5) / height * 2 - 1)  # bottom row first: deepest
+    expected = np.stack([analytic(medium, 30.0, h, 3.0, (1.0, 0.0, 0.0), 2.0, (1.0, 0.8, 0.6)) for h in depth])
+    assert result.drawn > 0
+    assert np.max(np.abs(image / expected[:, None, :] - 1.0)) < 0.03
+
+
+@pytest.mark.parametrize("where", ["under", "above"])
+def test_gpu_shafts_match_the_cpu_integral(shafts, where):
+    """Waves, perspective camera under or above the water, a floor and a wall ending the rays:
+    the GPU pass against ``shaft_radiance`` on the same pixel rays (from the near plane) and G-buffer
+    ends, rel-L1 ≤ 1%
+    per channel (float32 against float64); finite everywhere."""
+    from addon.core.hierarchy import look_at_matrix, perspective_matrix
+    from addon.core.medium import FAR, shaft_radiance
+
+    module, screen = shafts
+    field = WaveField([0.02, 0.015], [9.0, -4.0], [3.0, 9.0], [0.3, 1.1])
+    beams = field_beams(field, (-1.0, 1.0, -1.0, 1.0), 40, sun(sun_to_light(25.0, 30.0)))
+    floor = quad("Floor", [[-1, -1, -1.2], [1, -1, -1.2], [1, 1, -1.2], [-1, 1, -1.2]], [0, 0, 1])
+    wall = quad("Wall", [[-0.9, -1, -1.2], [-0.9, 1, -1.2], [-0.9, 1, 0.2], [-0.9, -1, 0.2]], [1, 0, 0])
+    eye = np.array([0.5, 0.4, -0.3]) if where == "under" else np.array([0.3, -2.0, 0.8])
+    target = np.array([-0.6, -0.2, -0.9]) if where == "under" else np.array([0.0, 0.0, -0.8])
+    width, height = 48, 36
+    vp = perspective_matrix(60.0, width / height, 0.05, 20.0) @ look_at_matrix(eye, target)
+    medium = check_medium(SIGMA, (0.2, 0.25, 0.3), 0.5)
+    result = module.render_shafts(beams, [floor, wall], vp, eye, width, height, medium)
+    view = screen.render_view(beams, [floor, wall], vp, eye, width, height, keep_gbuffer=True)
+    o, v = module.view_rays(vp, eye, width, height)
+    p = view.positions.reshape(-1, 3)
+    s_max = np.where(view.covered.ravel(), np.sum((p - o) * v, axis=1), FAR)
+    cpu = shaft_radiance(beams, o, v, s_max, medium, z_bottom=-1.2, s_min=module.near_distance(vp, o, v))
+    gpu = result.image.reshape(-1, 3)
+    assert np.all(np.isfinite(gpu)) and cpu.sum() > 0
+    for c in range(3):
+        assert rel_l1(gpu[:, c], cpu[:, c]) <= 1e-2

@@ -319,7 +319,7 @@ def shaft_pairs(beams, origins, directions, s_lo, s_hi, z_lo):
 
 
 def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_bottom=None, nodes=GAUSS_NODES,
-                   pair_budget=100_000):
+                   pair_budget=100_000, s_min=0.0):
     """In-scattered radiance (R, 3) RGB, W·m⁻²·sr⁻¹, along view rays: the module docstring's L_v.
 
     beams: a ``BeamSet`` in water space; origins (R, 3) m and unit directions (R, 3) of the view
@@ -328,7 +328,9 @@ def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_b
     scattered when σ_s = 0); surface_z: the water's mean plane (m), from which the view ray's own
     path in the water is counted; z_bottom: the beams' lowest height (m; default: the lowest
     end of the rays' segments, so the beams reach every point the rays do).
-    nodes: Gauss–Legendre nodes per inside piece; pair_budget: pairs evaluated at once.
+    nodes: Gauss–Legendre nodes per inside piece; pair_budget: pairs evaluated at once; s_min
+    (R,) or scalar, m: where each ray starts scattering (a camera's near clipping plane; the view
+    path's attenuation still counts from s = 0).
     """
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -342,6 +344,7 @@ def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_b
     with np.errstate(divide="ignore", invalid="ignore"):
         to_top = (top - origins[:, 2]) / np.where(v_z != 0.0, v_z, 1.0)
     s_lo = np.where((origins[:, 2] > top) & (v_z < 0.0), to_top, 0.0)
+    s_lo = np.maximum(s_lo, np.broadcast_to(np.asarray(s_min, dtype=np.float64), (count,)))
     s_lo = np.where((origins[:, 2] > top) & (v_z >= 0.0), FAR, s_lo)
     s_hi = np.where((origins[:, 2] <= top) & (v_z > 0.0), np.minimum(s_max, to_top), s_max)
     if z_bottom is None:
