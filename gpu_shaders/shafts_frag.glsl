@@ -9,7 +9,7 @@
  * The pieces of [0, s_max] inside the beam are exact for its linear cross-section: the three
  * edge functions along the ray are quadratics in s, their roots (with the beam's top plane and
  * its drawn span z_lo..z_hi) cut the ray into pieces wholly inside or outside (midpoint test).
- * Each inside piece is integrated with GAUSS_NODES-point Gauss-Legendre on the exact integrand
+ * Each inside piece is integrated with GAUSS_NODES-point (2 or 4) Gauss-Legendre on the exact integrand
  *   sigma_s p(cos) E_perp exp(-sigma_t (L_b + s_w)),  E_perp = H / |d_z|, L_b = (z_surf - z) / |d_z|,
  * s_w = max(0, s - entry) the ray's path below the water's mean plane z = surface_z.
  * Output: RGB radiance (W m^-2 sr^-1, times the light colour), added. */
@@ -76,6 +76,10 @@ void main()
   else if (b_near < 0.0) hi = min(hi, -a_near / b_near);
   else if (a_near < 0.0) discard;
   if (!(hi > lo)) discard;
+#ifdef COUNT_ONLY  /* benchmarks: the cost of the fragments and their interval alone */
+  out_acc = vec4(1.0);
+  return;
+#endif
 
   vec2 a0 = b.o0 + b.s0 * o.z - o.xy, a1 = b.o1 + b.s1 * o.z - o.xy, a2 = b.o2 + b.s2 * o.z - o.xy;
   vec2 b0 = b.s0 * v.z - v.xy, b1 = b.s1 * v.z - v.xy, b2 = b.s2 * v.z - v.xy;
@@ -93,8 +97,13 @@ void main()
     t[j + 1] = key;
   }
 
+#if GAUSS_NODES == 2
+  const float xg[2] = float[2](-0.5773502691896257, 0.5773502691896257);
+  const float wg[2] = float[2](1.0, 1.0);
+#else
   const float xg[4] = float[4](-0.8611363115940526, -0.3399810435848563, 0.3399810435848563, 0.8611363115940526);
   const float wg[4] = float[4](0.3478548451374538, 0.6521451548625461, 0.6521451548625461, 0.3478548451374538);
+#endif
   vec3 u0 = normalize(vec3(b.s0, 1.0)), u1 = normalize(vec3(b.s1, 1.0)), u2 = normalize(vec3(b.s2, 1.0));  /* -d_i */
   float entry = (o.z <= surface_z) ? 0.0 : ((v.z < 0.0) ? (o.z - surface_z) / -v.z : FAR);
   vec3 sum = vec3(0.0);
@@ -103,7 +112,7 @@ void main()
     float mid = 0.5 * (t[k] + t[k + 1]), half_len = 0.5 * (t[k + 1] - t[k]);
     vec3 e = edges_at(a0, a1, a2, b0, b1, b2, mid);
     if (!(all(greaterThan(e, vec3(0.0))) || all(lessThan(e, vec3(0.0))))) continue;
-    for (int j = 0; j < 4; j++) {
+    for (int j = 0; j < GAUSS_NODES; j++) {
       float s = mid + half_len * xg[j];
       vec3 ej = edges_at(a0, a1, a2, b0, b1, b2, s);
       float area2 = ej.x + ej.y + ej.z;

@@ -136,3 +136,35 @@ def test_gpu_shafts_match_the_cpu_integral(shafts, where):
     assert np.all(np.isfinite(gpu)) and cpu.sum() > 0
     for c in range(3):
         assert rel_l1(gpu[:, c], cpu[:, c]) <= 1e-2
+
+
+def bench(width=320, height=240, n=80, repeats=3, nodes=4):
+    """Seconds of the screen pass's beam accumulation and of the shafts pass for one view (under
+    the water, the pool of ``test_gpu``), best of ``repeats``; prints them. Run (docs/medium.md):
+    ``.venv/bin/python -c "import sys; sys.path[:0] = ['.', 'tests']; import bpy, gpu; gpu.init();
+    import test_medium_gpu as t; t.bench()"``."""
+    from addon.core.frame_state import FrameState
+    from addon.core.hierarchy import look_at_matrix, perspective_matrix
+    from addon.gpu_backend import require_gpu, screen, shafts
+
+    require_gpu()
+    field = WaveField([0.02, 0.015], [9.0, -4.0], [3.0, 9.0], [0.3, 1.1])
+    beams = field_beams(field, (-1.0, 1.0, -1.0, 1.0), n, sun(sun_to_light(25.0, 30.0)))
+    floor = quad("Floor", [[-1, -1, -1.2], [1, -1, -1.2], [1, 1, -1.2], [-1, 1, -1.2]], [0, 0, 1])
+    wall = quad("Wall", [[-0.9, -1, -1.2], [-0.9, 1, -1.2], [-0.9, 1, 0.2], [-0.9, -1, 0.2]], [1, 0, 0])
+    eye, target = np.array([0.5, 0.4, -0.3]), np.array([-0.6, -0.2, -0.9])
+    vp = perspective_matrix(60.0, width / height, 0.05, 20.0) @ look_at_matrix(eye, target)
+    state = FrameState.from_arrays(beams, [floor, wall])
+    view = screen.View(vp, eye, width, height)
+    renderer, shaft_pass = screen.ScreenRenderer(), shafts.ShaftPass()
+    medium = check_medium(SIGMA, 0.1, 0.8)
+    best = {}
+    for _ in range(repeats):
+        r = renderer.render(state, view, timed=True)
+        s = shaft_pass.render(state, view, medium, renderer=renderer, timed=True, nodes=nodes)
+        for key, value in (("beam accumulation", r.timing["beam accumulation"]), ("shafts", s.timing["shafts"])):
+            best[key] = min(best.get(key, np.inf), value)
+    print(f"{len(beams)} beams, {width}x{height}: screen drew {r.drawn}, shafts drew {s.drawn}; "
+          + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in best.items()))
+    return best
+

@@ -24,12 +24,13 @@ import numpy as np
 
 from ..core import beam_layout
 from ..core.hierarchy import frustum_planes
+from ..core.medium import GAUSS_NODES
 from . import resources, shaders
 from .frame_gpu import MAX_BEAMS, frame_gpu
 from .packing import pack_draw_list
 
 
-def shafts_program():
+def shafts_program(nodes=GAUSS_NODES):
     """The shafts program: ``shafts_vert.glsl`` and ``shafts_frag.glsl`` (push constants in 128 bytes,
     the least every GPU offers: VP, eye (w: 1 perspective, 0 orthographic), view_dir (w: g), scatter
     (σ_s·colour, w: the water's mean plane), extinction (σ_t, w: the draw call's first list entry))."""
@@ -38,6 +39,7 @@ def shafts_program():
 
         spec = shaders._beam_spec("light shafts")
         spec.info.define("SHAFT_PAD", "1e-4")
+        spec.info.define("GAUSS_NODES", str(int(nodes)))
         iface = gpu.types.GPUStageInterfaceInfo("cv_shafts_iface")
         for k in range(beam_layout.CORE_TEXELS):
             iface.flat("VEC4", f"v_t{k}")
@@ -55,7 +57,9 @@ def shafts_program():
         spec.info.vertex_source(shaders._beam_source("shafts_vert"))
         spec.info.fragment_source(shaders._beam_source("shafts_frag"))
         return spec
-    return shaders._cached(("shafts",), make)
+    if nodes not in (2, 4):
+        raise ValueError(f"the shafts shader has 2 or 4 Gauss nodes, not {nodes!r}")
+    return shaders._cached(("shafts", nodes), make)
 
 
 def is_orthographic(view_proj):
@@ -175,12 +179,13 @@ class ShaftPass:
         return draw_list
 
     def render(self, state, view, medium, surface_z=0.0, culling="hierarchical", gbuf_pos=None, renderer=None,
-               readback=True, timed=False):
+               readback=True, timed=False, nodes=GAUSS_NODES):
         """Shafts of ``state`` seen through ``view`` (``screen.View``) in ``medium``; returns a
         ``ShaftResult``. surface_z: the water's mean plane (m, water space), where view rays enter
         the water; gbuf_pos: the screen pass's G-buffer position texture of this view (else the
         G-buffer is drawn here with ``renderer``'s ``GBufferPass``); renderer: a ``ScreenRenderer``
-        (default: the shared one). The draw list (``shaft_draw_list``) is cached for the last view."""
+        (default: the shared one). The draw list (``shaft_draw_list``) is cached for the last view.
+        nodes: Gauss–Legendre nodes per piece (2 or 4)."""
         from . import shared
 
         renderer = renderer or shared("screen")
@@ -196,7 +201,7 @@ class ShaftPass:
                 timing[stage] = now - clock[0]
                 clock[0] = now
 
-        program = shafts_program()
+        program = shafts_program(nodes)
         out, fb = self.targets(width, height)
         draw_list = self.draw_list(state, view, culling) if medium.scatters else None
         lap("cull+clamp")
@@ -250,7 +255,7 @@ class ShaftPass:
 
 
 def render_shafts(beams, receivers, view_proj, eye, width, height, medium, surface_z=0.0, culling="hierarchical",
-                  timed=False):
+                  timed=False, nodes=GAUSS_NODES):
     """Shafts of ``beams`` with ``receivers`` (``ReceiverMesh`` list, which end the view rays) from
     arrays, without a scene (tests, benchmarks): a ``FrameState`` and a ``ScreenRenderer`` are made
     for them. Returns the ``ShaftResult`` (image read back)."""
@@ -259,4 +264,5 @@ def render_shafts(beams, receivers, view_proj, eye, width, height, medium, surfa
 
     state = FrameState.from_arrays(beams, receivers)
     view = View(np.asarray(view_proj, np.float64), np.asarray(eye, np.float64), width, height)
-    return ShaftPass().render(state, view, medium, surface_z, culling, renderer=ScreenRenderer(), timed=timed)
+    return ShaftPass().render(state, view, medium, surface_z, culling, renderer=ScreenRenderer(), timed=timed,
+                              nodes=nodes)
