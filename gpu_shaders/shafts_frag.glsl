@@ -1,10 +1,13 @@
 /* Light shafts (core/medium.py, shaft_radiance): the radiance one beam single-scatters towards
  * the camera along the pixel's view ray. Drawn on the back faces of the beam's convex proxy
  * (shafts_vert.glsl), with no depth test: each pixel whose ray crosses the proxy is shaded
- * once per beam. The ray x(s) = o + s v (o the eye; for an orthographic camera, eye.w = 0, v =
- * view_dir.xyz and o the fragment's point moved onto the eye's plane) ends at the receiver the
+ * once per beam. The ray x(s) = o + s v (o the eye; for an orthographic camera, view_dir.xyz is
+ * its direction (else 0) and o the fragment's point moved onto the eye's plane) ends at the receiver the
  * G-buffer holds (s_max), else at FAR; it starts at the near clipping plane (as a camera ray
- * does in Cycles; nearer beams are clipped away anyway), s still counted from the eye. Uniforms packed into 128 bytes: view_dir.w = anisotropy g,
+ * does in Cycles; nearer beams are clipped away anyway), s still counted from the eye.
+ * REACH (underwater shadows): corner i's light is blocked below z_first_i (its ray's first hit
+ * on any object; a point in the water lies on none), so H is times sum_i w_i [z >= z_first_i - bias]
+ * (bias = eye.w) and the ray is also cut where it crosses those heights (one share per piece). Uniforms packed into 128 bytes: eye.w = the REACH bias (m), view_dir.w = anisotropy g,
  * scatter = (sigma_s * light colour, surface_z), extinction = (sigma_t, list offset).
  * The pieces of [0, s_max] inside the beam are exact for its linear cross-section: the three
  * edge functions along the ray are quadratics in s, their roots (with the beam's top plane and
@@ -44,13 +47,18 @@ vec3 edges_at(vec2 a0, vec2 a1, vec2 a2, vec2 b0, vec2 b1, vec2 b2, float s)
 void main()
 {
   ivec2 px = ivec2(gl_FragCoord.xy);
-  vec3 v = (eye.w > 0.5) ? normalize(v_pos - eye.xyz) : view_dir.xyz;
-  vec3 o = (eye.w > 0.5) ? eye.xyz : v_pos - v * dot(v_pos - eye.xyz, v);
+  bool ortho = dot(view_dir.xyz, view_dir.xyz) > 0.5;
+  vec3 v = ortho ? view_dir.xyz : normalize(v_pos - eye.xyz);
+  vec3 o = ortho ? v_pos - v * dot(v_pos - eye.xyz, v) : eye.xyz;
   float anisotropy = view_dir.w, surface_z = scatter.w;
   vec4 p = texelFetch(gbuf_pos, px, 0);
   float s_max = (p.w > 0.5) ? dot(p.xyz - o, v) : FAR;
 
   Beam b = beam_from_texels(v_t0, v_t1, v_t2, v_t3, v_t4);
+#ifdef REACH
+  beam_reach_from_texels(b, v_t4, v_t5, v_t6);
+  vec3 blocked = b.z_first - vec3(eye.w);
+#endif
   /* z_lo <= z <= z_hi, and below the plane of the water triangle */
   float lo = 0.0, hi = s_max;
   if (v.z != 0.0) {
@@ -83,14 +91,22 @@ void main()
 
   vec2 a0 = b.o0 + b.s0 * o.z - o.xy, a1 = b.o1 + b.s1 * o.z - o.xy, a2 = b.o2 + b.s2 * o.z - o.xy;
   vec2 b0 = b.s0 * v.z - v.xy, b1 = b.s1 * v.z - v.xy, b2 = b.s2 * v.z - v.xy;
-  float t[8];
+#ifdef REACH
+#  define CUTS 11
+#else
+#  define CUTS 8
+#endif
+  float t[CUTS];
   t[0] = lo;
   roots(cross2(a1, a2), cross2(a1, b2) + cross2(b1, a2), cross2(b1, b2), t[1], t[2]);
   roots(cross2(a2, a0), cross2(a2, b0) + cross2(b2, a0), cross2(b2, b0), t[3], t[4]);
   roots(cross2(a0, a1), cross2(a0, b1) + cross2(b0, a1), cross2(b0, b1), t[5], t[6]);
-  t[7] = hi;
-  for (int k = 1; k < 7; k++) t[k] = (t[k] > lo && t[k] < hi) ? t[k] : lo;
-  for (int k = 1; k < 8; k++) {  /* insertion sort */
+#ifdef REACH
+  for (int i = 0; i < 3; i++) t[7 + i] = (v.z != 0.0) ? (blocked[i] - o.z) / v.z : lo;
+#endif
+  t[CUTS - 1] = hi;
+  for (int k = 1; k < CUTS - 1; k++) t[k] = (t[k] > lo && t[k] < hi) ? t[k] : lo;
+  for (int k = 1; k < CUTS; k++) {  /* insertion sort */
     float key = t[k];
     int j = k - 1;
     while (j >= 0 && t[j] > key) { t[j + 1] = t[j]; j--; }
@@ -107,7 +123,7 @@ void main()
   vec3 u0 = normalize(vec3(b.s0, 1.0)), u1 = normalize(vec3(b.s1, 1.0)), u2 = normalize(vec3(b.s2, 1.0));  /* -d_i */
   float entry = (o.z <= surface_z) ? 0.0 : ((v.z < 0.0) ? (o.z - surface_z) / -v.z : FAR);
   vec3 sum = vec3(0.0);
-  for (int k = 0; k < 7; k++) {
+  for (int k = 0; k < CUTS - 1; k++) {
     if (!(t[k + 1] > t[k])) continue;
     float mid = 0.5 * (t[k] + t[k + 1]), half_len = 0.5 * (t[k + 1] - t[k]);
     vec3 e = edges_at(a0, a1, a2, b0, b1, b2, mid);
@@ -118,10 +134,13 @@ void main()
       float area2 = ej.x + ej.y + ej.z;
       if (area2 == 0.0) continue;
       vec3 w = ej / area2;
+      float z = o.z + s * v.z;
       float h = b.power / max(0.5 * abs(area2), b.area_floor);
+#ifdef REACH
+      h *= dot(w, vec3(greaterThanEqual(vec3(z), blocked)));
+#endif
       vec3 u = normalize(w.x * u0 + w.y * u1 + w.z * u2);
       float dz = max(u.z, 1e-6);
-      float z = o.z + s * v.z;
       float path = max(dot(w, b.pz) - z, 0.0) / dz + max(s - entry, 0.0);
       float phase = hg(dot(u, v), anisotropy);  /* cos = d.(-v) = (-d).v */
       sum += (wg[j] * half_len * h / dz * phase) * scatter.xyz * exp(-extinction.xyz * path);

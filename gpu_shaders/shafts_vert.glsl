@@ -1,6 +1,6 @@
 /* The beam proxy of beam_proxy_vert.glsl (the same convex hexahedron over the draw list's span,
  * padded by SHAFT_PAD m), also passing the water-space position v_pos, from which the fragment
- * shader makes its view ray (eye.w 1: from the eye; 0, orthographic: along view_dir.xyz). */
+ * shader makes its view ray. REACH: also the beam's underwater-shadow texels (v_t5, v_t6). */
 void main()
 {
   int item = gl_InstanceID + int(extinction.w + 0.5);  /* w: the draw call's list offset */
@@ -15,5 +15,10 @@ void main()
   v_pos = vec3(mix(lo, hi, corner.xy), z);
   gl_Position = VP * vec4(v_pos, 1.0);
   v_t0 = t0; v_t1 = t1; v_t2 = t2; v_t3 = t3; v_t4 = t4;
+#ifdef REACH
+  vec4 t5, t6;
+  fetch_reach_texels(int(entry.x + 0.5), t5, t6);
+  v_t5 = t5; v_t6 = t6;
+#endif
   v_span = entry.yz;
 }

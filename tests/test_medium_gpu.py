@@ -168,3 +168,40 @@ def bench(width=320, height=240, n=80, repeats=3, nodes=4):
           + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in best.items()))
     return best
 
+
+
+def test_gpu_shafts_with_underwater_shadows_match_the_cpu(shafts):
+    """A ball in the water shadows the beams (``state.reach``): the GPU pass against the CPU integral
+    with ``blocked_below = reach.corner_heights(rows, -1)``, rel-L1 ≤ 1% per channel; the ball
+    takes light out (less than without shadows)."""
+    from test_gpu import sphere_receiver
+
+    from addon.core import shadows
+    from addon.core.frame_state import FrameState
+    from addon.core.hierarchy import look_at_matrix, perspective_matrix
+    from addon.core.medium import FAR, shaft_radiance
+
+    module, screen = shafts
+    beams = field_beams(WaveField([0.02], [9.0], [3.0]), (-1.0, 1.0, -1.0, 1.0), 30, sun(sun_to_light(20.0)))
+    floor = quad("Floor", [[-1, -1, -1.2], [1, -1, -1.2], [1, 1, -1.2], [-1, 1, -1.2]], [0, 0, 1])
+    ball = sphere_receiver(np.array([0.0, 0.0, -0.5]), 0.25, 12)
+    state = FrameState.from_arrays(beams, [floor, ball])
+    state.reach = shadows.refracted_reach(beams, [floor, ball])
+    eye, target = np.array([-0.1, -0.95, -0.95]), np.array([-0.1, 0.5, -0.95])
+    width, height = 40, 30
+    vp = perspective_matrix(70.0, width / height, 0.05, 20.0) @ look_at_matrix(eye, target)
+    view = screen.View(vp, eye, width, height)
+    medium = check_medium(SIGMA, 0.3, 0.3)
+    renderer = screen.ScreenRenderer()
+    gpu_image = module.ShaftPass().render(state, view, medium, renderer=renderer).image.reshape(-1, 3)
+    seen = renderer.render(state, view, keep_gbuffer=True)
+    o, v = module.view_rays(vp, eye, width, height)
+    s_max = np.where(seen.covered.ravel(), np.sum((seen.positions.reshape(-1, 3) - o) * v, axis=1), FAR)
+    common = {"z_bottom": state.z_bottom, "s_min": module.near_distance(vp, o, v)}
+    blocked = state.reach.corner_heights(np.arange(len(beams)), -1)
+    cpu = shaft_radiance(beams, o, v, s_max, medium, blocked_below=blocked,
+                         bias=shadows.reach_bias(state.receiver_boxes), **common)
+    free = shaft_radiance(beams, o, v, s_max, medium, **common)
+    assert cpu.sum() < 0.97 * free.sum()  # 0.96
+    for c in range(3):
+        assert rel_l1(gpu_image[:, c], cpu[:, c]) <= 1e-2

@@ -112,3 +112,23 @@ def test_waves_against_the_ray_marching_reference():
     assert np.all(reference > 0)
     assert np.abs(got - reference).sum() / np.abs(reference).sum() <= 0.02
     assert np.max(np.abs(got / reference - 1.0)) <= 0.04
+
+
+def test_blocked_light_scatters_no_shafts():
+    """Underwater shadows: every corner blocked below z = −0.45 m: a ray 0.5 m down sees no shaft, a
+    ray 0.4 m down the whole analytic one; blocking heights of −inf give the unshadowed bytes, and
+    a slanted ray blocked below −0.6 m sees less."""
+    beams = field_beams(WaveField.flat(), WIDE, 21, sun(sun_to_light(30.0)))
+    medium = check_medium(PURE, 0.1)
+    heights = np.full((len(beams), 3), -0.45)
+    for depth, share in ((0.5, 0.0), (0.4, 1.0)):
+        o, v = horizontal_rays((1.0, 0.0, 0.0), depth)
+        got = shaft_radiance(beams, o, v, np.full(len(o), 3.0), medium, blocked_below=heights)
+        expected = share * analytic(medium, 30.0, depth, 3.0, (1.0, 0.0, 0.0), 1.0, (1, 1, 1))
+        assert np.allclose(got, expected[None, :], rtol=1e-9, atol=0.0)
+    o, v = horizontal_rays((0.6, 0.0, -0.8), 0.2)  # from 1 m above the water down to 1.4 m below it
+    free = shaft_radiance(beams, o, v, np.full(len(o), 3.0), medium)
+    never = shaft_radiance(beams, o, v, np.full(len(o), 3.0), medium, blocked_below=np.full((len(beams), 3), -np.inf))
+    assert free.tobytes() == never.tobytes() and free.sum() > 0
+    half = shaft_radiance(beams, o, v, np.full(len(o), 3.0), medium, blocked_below=np.full((len(beams), 3), -0.6))
+    assert 0 < half.sum() < free.sum()

@@ -236,13 +236,15 @@ def _edges_at(a, b, s):
     return np.stack([_cross(r[:, :, i], r[:, :, j]) for i, j in EDGES], axis=-1)
 
 
-def segment_pieces(beams, rows, origins, directions, s_lo, s_hi, z_lo):
+def segment_pieces(beams, rows, origins, directions, s_lo, s_hi, z_lo, heights=None):
     """The pieces of each pair's view ray inside its beam (exact for the linear cross-section).
 
     Pairs: beam ``rows`` (n,) and rays (n, 3) origins, unit directions, over s ∈ [s_lo, s_hi] (n,)
     (m), the beam drawn down to z_lo (n,) m and up to the plane of its water triangle. Returns
     (start, stop) (n, 7) with stop ≤ start where a piece is empty: the sub-intervals between the
-    roots of the three quadratic edge functions that lie inside all three."""
+    roots of the three quadratic edge functions that lie inside all three. ``heights`` (n, 3) m:
+    the corners' blocking heights (underwater shadows), where the ray crosses them is cut too
+    (n, 10 pieces), so each piece has one lit share."""
     o, v = origins, directions
     top = beams.top[rows]
     normal = np.cross(top[:, 1] - top[:, 0], top[:, 2] - top[:, 0])
@@ -265,7 +267,11 @@ def segment_pieces(beams, rows, origins, directions, s_lo, s_hi, z_lo):
         c1 = _cross(a[:, i], b[:, j]) + _cross(b[:, i], a[:, j])
         c2 = _cross(b[:, i], b[:, j])
         roots.append(_quadratic_roots(c0, c1, c2))
-    cuts = np.concatenate(roots, axis=1)  # (n, 6)
+    if heights is not None:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            roots.append(np.where(v[:, 2:3] != 0.0, (heights - o[:, 2:3]) / np.where(v[:, 2:3] != 0.0, v[:, 2:3], 1.0),
+                                  np.nan))
+    cuts = np.concatenate(roots, axis=1)  # (n, 6), or (n, 9) with heights
     cuts = np.where(np.isfinite(cuts), np.clip(cuts, lo[:, None], np.maximum(hi, lo)[:, None]), lo[:, None])
     points = np.sort(np.concatenate([lo[:, None], cuts, np.maximum(hi, lo)[:, None]], axis=1), axis=1)  # (n, 8)
     start, stop = points[:, :-1], points[:, 1:]
@@ -274,18 +280,22 @@ def segment_pieces(beams, rows, origins, directions, s_lo, s_hi, z_lo):
     return start, np.where(inside, stop, start)
 
 
-def _integrand(beams, rows, o, v, s, entry, medium):
-    """(n, k, 3) σ_s·p·E⊥·exp(−σ_t·(L_b + s_w)) per unit light colour at parameters s (n, k)."""
+def _integrand(beams, rows, o, v, s, entry, medium, heights=None, bias=0.0):
+    """(n, k, 3) σ_s·p·E⊥·exp(−σ_t·(L_b + s_w)) per unit light colour at parameters s (n, k);
+    ``heights`` (n, 3): H times the lit share Σ bᵢ·[z ≥ hᵢ − bias] (underwater shadows)."""
     a, b = _ray_beam_terms(beams, rows, o, v)
     e = _edges_at(a, b, s)  # (n, k, 3)
     area2 = e.sum(axis=2)
     bary = e / np.where(area2 != 0.0, area2, 1.0)[..., None]
     area = np.maximum(0.5 * np.abs(area2), beams.area_floor()[rows][:, None])
     h = beams.power[rows][:, None] / area
+    z = o[:, None, 2] + s * v[:, None, 2]
+    if heights is not None:  # pairs with every corner lit keep H exactly
+        lit = z[..., None] >= heights[:, None, :] - bias
+        h = h * np.where(lit.all(axis=2), 1.0, np.sum(bary * lit, axis=2))
     d = np.einsum("nki,nij->nkj", bary, beams.directions[rows])
     d /= np.maximum(np.linalg.norm(d, axis=2, keepdims=True), 1e-300)
     dz = np.maximum(-d[..., 2], MIN_DZ)
-    z = o[:, None, 2] + s * v[:, None, 2]
     surface = np.einsum("nki,ni->nk", bary, beams.top[rows][:, :, 2])
     length = np.maximum(surface - z, 0.0) / dz + np.maximum(s - entry[:, None], 0.0)
     phase = henyey_greenstein(-np.einsum("nkj,nj->nk", d, v), medium.anisotropy)
@@ -319,7 +329,7 @@ def shaft_pairs(beams, origins, directions, s_lo, s_hi, z_lo):
 
 
 def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_bottom=None, nodes=GAUSS_NODES,
-                   pair_budget=100_000, s_min=0.0):
+                   pair_budget=100_000, s_min=0.0, blocked_below=None, bias=0.0):
     """In-scattered radiance (R, 3) RGB, W·m⁻²·sr⁻¹, along view rays: the module docstring's L_v.
 
     beams: a ``BeamSet`` in water space; origins (R, 3) m and unit directions (R, 3) of the view
@@ -330,7 +340,10 @@ def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_b
     end of the rays' segments, so the beams reach every point the rays do).
     nodes: Gauss–Legendre nodes per inside piece; pair_budget: pairs evaluated at once; s_min
     (R,) or scalar, m: where each ray starts scattering (a camera's near clipping plane; the view
-    path's attenuation still counts from s = 0).
+    path's attenuation still counts from s = 0). blocked_below: (M, 3) heights (m) aligned with
+    ``beams`` below which each corner's light is blocked in the water (underwater shadows:
+    ``state.reach.corner_heights(rows, -1)``, a point on no object), or None; bias (m): the
+    tolerance of that test (``shadows.reach_bias``).
     """
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -364,7 +377,9 @@ def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_b
     for p0 in range(0, len(ray_idx), pair_budget):
         r, m = ray_idx[p0:p0 + pair_budget], beam_idx[p0:p0 + pair_budget]
         o, v = origins[r], directions[r]
-        start, stop = segment_pieces(beams, m, o, v, s_lo[r], s_hi[r], np.full(len(r), float(z_bottom)))
+        heights = None if blocked_below is None else np.asarray(blocked_below, dtype=np.float64)[m]
+        start, stop = segment_pieces(beams, m, o, v, s_lo[r], s_hi[r], np.full(len(r), float(z_bottom)),
+                                     None if heights is None else heights - bias)
         pair, piece = np.nonzero(stop > start)
         if not len(pair):
             continue
@@ -372,7 +387,8 @@ def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_b
         mid = 0.5 * (stop[pair, piece] + start[pair, piece])
         s = mid[:, None] + half[:, None] * xi[None, :]
         rows = m[pair]
-        value = _integrand(beams, rows, o[pair], v[pair], s, entry[r[pair]], medium)  # (n, nodes, 3)
+        value = _integrand(beams, rows, o[pair], v[pair], s, entry[r[pair]], medium,
+                           None if heights is None else heights[pair], bias)  # (n, nodes, 3)
         total = np.einsum("nkc,k->nc", value, wi) * half[:, None]
         for c in range(3):
             out[:, c] += np.bincount(r[pair], weights=total[:, c], minlength=count)

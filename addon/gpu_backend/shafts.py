@@ -12,8 +12,11 @@ clipping plane), ends the ray at the receiver of the G-buffer (the screen pass's
 composed, or a position texture given), integrates the in-scatter over each piece with
 Gauss–Legendre and adds it into an RGBA32F target: RGB radiance, W·m⁻²·sr⁻¹.
 
-Not modelled here (stated in docs/medium.md): underwater shadows on the shafts (a beam scatters
-below an occluder too), multiple scattering, and refraction of the view ray at the surface (as
+Underwater shadows (``state.reach``): each corner's light stops at its ray's first hit on any
+object (``RefractedReach.z_first``), so the shafts fade across a beam behind an occluder as the
+caustics do (the CPU's ``blocked_below = state.reach.corner_heights(rows, -1)``).
+
+Not modelled here (stated in docs/medium.md): multiple scattering, and refraction of the view ray at the surface (as
 the screen pass, view rays are straight in water space).
 """
 
@@ -22,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import beam_layout
+from ..core import beam_layout, shadows
 from ..core.hierarchy import frustum_planes
 from ..core.medium import GAUSS_NODES
 from . import resources, shaders
@@ -30,18 +33,21 @@ from .frame_gpu import MAX_BEAMS, frame_gpu
 from .packing import pack_draw_list
 
 
-def shafts_program(nodes=GAUSS_NODES):
+def shafts_program(nodes=GAUSS_NODES, reach=False):
     """The shafts program: ``shafts_vert.glsl`` and ``shafts_frag.glsl`` (push constants in 128 bytes,
-    the least every GPU offers: VP, eye (w: 1 perspective, 0 orthographic), view_dir (w: g), scatter
-    (σ_s·colour, w: the water's mean plane), extinction (σ_t, w: the draw call's first list entry))."""
+    the least every GPU offers: VP, eye (w: the underwater shadows' bias, m), view_dir (an
+    orthographic camera's direction, else 0; w: g), scatter (σ_s·colour, w: the water's mean plane),
+    extinction (σ_t, w: the draw call's first list entry)). ``reach``: with underwater shadows."""
     def make():
         import gpu
 
-        spec = shaders._beam_spec("light shafts")
+        spec = shaders._beam_spec("light shafts")  # REACH defined here: its bias rides in eye.w
+        if reach:
+            spec.info.define("REACH", "1")
         spec.info.define("SHAFT_PAD", "1e-4")
         spec.info.define("GAUSS_NODES", str(int(nodes)))
-        iface = gpu.types.GPUStageInterfaceInfo("cv_shafts_iface")
-        for k in range(beam_layout.CORE_TEXELS):
+        iface = gpu.types.GPUStageInterfaceInfo(f"cv_shafts_iface_{int(reach)}")
+        for k in range(beam_layout.BEAM_TEXELS if reach else beam_layout.CORE_TEXELS):
             iface.flat("VEC4", f"v_t{k}")
         iface.flat("VEC2", "v_span")
         iface.smooth("VEC3", "v_pos")
@@ -59,7 +65,7 @@ def shafts_program(nodes=GAUSS_NODES):
         return spec
     if nodes not in (2, 4):
         raise ValueError(f"the shafts shader has 2 or 4 Gauss nodes, not {nodes!r}")
-    return shaders._cached(("shafts", nodes), make)
+    return shaders._cached(("shafts", nodes, reach), make)
 
 
 def is_orthographic(view_proj):
@@ -201,7 +207,7 @@ class ShaftPass:
                 timing[stage] = now - clock[0]
                 clock[0] = now
 
-        program = shafts_program(nodes)
+        program = shafts_program(nodes, state.reach is not None)
         out, fb = self.targets(width, height)
         draw_list = self.draw_list(state, view, culling) if medium.scatters else None
         lap("cull+clamp")
@@ -227,7 +233,8 @@ class ShaftPass:
                 return
             chunks = frame_gpu(state).beam_chunks()
             ortho = is_orthographic(view.view_proj)
-            eye = (*(float(c) for c in view.eye), 0.0 if ortho else 1.0)
+            bias = 0.0 if state.reach is None else shadows.reach_bias(state.receiver_boxes)
+            eye = (*(float(c) for c in view.eye), float(bias))
             forward = view_direction(view.view_proj) if ortho else np.zeros(3)
             scatter = np.asarray(medium.scattering, dtype=np.float64) * np.asarray(state.beams.colour, dtype=np.float64)
             gpu.state.depth_test_set("NONE")
