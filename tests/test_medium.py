@@ -113,12 +113,13 @@ def test_defaults_are_clear_water():
     assert check_medium(PURE_WATER_ABSORPTION).absorption == PURE_WATER_ABSORPTION
 
 
-def test_volume_nodes_absorb_density_times_one_minus_colour():
-    """Volume Absorption / Principled Volume: σ_a = ρ·(1 − c) per channel (Blender's convention)."""
+def test_volume_nodes_as_cycles_defines_them():
+    """Volume Absorption: σ_a = ρ·(1 − c); Principled Volume: σ_s = ρ·c, σ_a = ρ·(1 − c)·(1 − √a)
+    (Cycles' svm_node_principled_volume)."""
     m = medium_from_material("ShaderNodeVolumeAbsorption", (0.2, 0.9, 1.0), 0.5)
-    assert np.allclose(m.absorption, (0.4, 0.05, 0.0))
-    p = medium_from_material("ShaderNodeVolumePrincipled", (0.5, 0.5, 0.5), 2.0, scattering=0.1, anisotropy=0.8)
-    assert np.allclose(p.absorption, 1.0) and np.allclose(p.scattering, 0.1) and p.anisotropy == 0.8
+    assert np.allclose(m.absorption, (0.4, 0.05, 0.0)) and not m.scatters
+    p = medium_from_material("ShaderNodeVolumePrincipled", (0.5, 0.5, 0.5), 2.0, (0.0, 0.25, 1.0), 0.8)
+    assert np.allclose(p.absorption, (1.0, 0.5, 0.0)) and np.allclose(p.scattering, 1.0) and p.anisotropy == 0.8
     with pytest.raises(CausticInputError, match="density"):
         medium_from_material("ShaderNodeVolumeAbsorption", (0.5, 0.5, 0.5), -1.0)
     with pytest.raises(CausticInputError, match="ShaderNodeEmission"):

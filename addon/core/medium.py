@@ -119,25 +119,33 @@ def check_medium(absorption=(0.0, 0.0, 0.0), scattering=(0.0, 0.0, 0.0), anisotr
     return Medium(tuple(a.tolist()), tuple(s.tolist()), g)
 
 
-def medium_from_material(node_type, colour, density, scattering=(0.0, 0.0, 0.0), anisotropy=0.0):
-    """σ_a (3,) 1/m of a Blender volume node, as a ``Medium``: Volume Absorption
-    (``ShaderNodeVolumeAbsorption``: Color c, Density ρ) and Principled Volume
-    (``ShaderNodeVolumePrincipled``: Absorption Color c, Density ρ) both absorb
-    σ_a = ρ·(1 − c) per channel (Cycles' convention; c is linear RGB, clamped to [0, 1]).
-    ``scattering``/``anisotropy``: σ_s and g, passed through (for a Principled Volume, the
-    lead reads Color·Density and Anisotropy). ``CausticInputError`` for another node type or
-    a bad value (one line naming it)."""
+def medium_from_material(node_type, colour, density, absorption_colour=(0.0, 0.0, 0.0), anisotropy=0.0,
+                         scattering=(0.0, 0.0, 0.0)):
+    """The ``Medium`` of a Blender volume node, as Cycles defines it (``svm_node_closure_volume``,
+    ``svm_node_principled_volume``), colours linear RGB, density ρ in 1/m:
+
+    * ``ShaderNodeVolumeAbsorption`` (Color c, Density ρ): σ_a = ρ·(1 − c), no scattering
+      (``scattering``/``anisotropy`` may add a separate scatter, e.g. a Volume Scatter node's
+      ρ·colour and g);
+    * ``ShaderNodeVolumePrincipled`` (Color c, Density ρ, Absorption Color a, Anisotropy g):
+      σ_s = ρ·c and σ_a = ρ·max(1 − c, 0)·max(1 − √a, 0).
+
+    Colours are clamped to [0, 1]. ``CausticInputError`` for another node type or a bad value
+    (one line naming it)."""
     if node_type not in MEDIUM_NODES:
         raise CausticInputError(f"medium: a {node_type} node does not define water absorption "
                                 f"(use {' or '.join(MEDIUM_NODES)})")
-    c = np.clip(_channels(colour, "absorption colour"), 0.0, 1.0)
+    c = np.clip(_channels(colour, "volume colour"), 0.0, 1.0)
     try:
         rho = float(density)
     except (TypeError, ValueError):
         raise CausticInputError(f"medium: density must be a number (1/m), got {density!r}") from None
     if not (math.isfinite(rho) and rho >= 0.0):
         raise CausticInputError(f"medium: density must be finite and not negative (1/m), got {density!r}")
-    return check_medium(rho * (1.0 - c), scattering, anisotropy)
+    if node_type == "ShaderNodeVolumeAbsorption":
+        return check_medium(rho * (1.0 - c), scattering, anisotropy)
+    a = np.clip(_channels(absorption_colour, "absorption colour"), 0.0, 1.0)
+    return check_medium(rho * (1.0 - c) * (1.0 - np.sqrt(a)), rho * c, anisotropy)
 
 
 def henyey_greenstein(cos_theta, g):
@@ -393,3 +401,64 @@ def shaft_radiance(beams, origins, directions, s_max, medium, surface_z=0.0, z_b
         for c in range(3):
             out[:, c] += np.bincount(r[pair], weights=total[:, c], minlength=count)
     return out * colour[None, :]
+
+
+def medium_warnings(medium, beams, receivers):
+    """``unlit_by_medium`` for every receiver (``ReceiverMesh`` list, water space) under the water
+    of ``beams`` (its lowest surface point: the beams' lowest corner), as a list of warnings."""
+    if medium.clear or not len(beams):
+        return []
+    water_z_min = float(beams.top[:, :, 2].min())
+    found = (unlit_by_medium(medium, water_z_min, r.name, float(np.max(r.positions[..., 2]))) for r in receivers)
+    return [w for w in found if w is not None]
+
+
+def absorption_weight(medium, beams, channel):
+    """A centroid weight for ``footprints.integrate_texels(weights=...)``: f(sites) → (m,)
+    exp(−σ_t[channel]·L) at each clipped footprint polygon's centroid, L the path (m) back along the
+    light's direction there to the plane of its beam's water triangle (= (z_surface − z)/|d_z| on
+    flat water; L is linear across a footprint, so its centroid value is exact to second order).
+    ``beams``: the ``BeamSet`` being integrated (the sites' ``beam`` rows index it)."""
+    sigma = float(medium.extinction[channel])
+
+    def weight(sites):
+        top = beams.top[sites.beam]
+        normal = np.cross(top[:, 1] - top[:, 0], top[:, 2] - top[:, 0])
+        normal *= np.where(normal[:, 2:3] < 0.0, -1.0, 1.0)
+        rise = np.sum(normal * (top[:, 0] - sites.point), axis=1)  # n·(p₀ − x) ≥ 0 below the water
+        toward = -np.sum(normal * sites.direction, axis=1)  # n·(−d) > 0 for light going down
+        length = np.divide(np.maximum(rise, 0.0), toward, out=np.zeros(len(rise)), where=toward > 1e-12)
+        return np.exp(-sigma * length)
+    return weight
+
+
+@dataclass
+class AbsorbedTexels:
+    """A receiver's box-filtered bake through an absorbing medium, per unit light colour:
+    irradiance (H·W, 3) W/m² per channel, patch_area (H·W,) m², flux (3,) W, pairs."""
+
+    irradiance: np.ndarray
+    patch_area: np.ndarray
+    flux: np.ndarray
+    pairs: int
+
+
+def integrate_texels_absorbed(beams, uv, positions, normals, width, height, medium, **options):
+    """``footprints.integrate_texels`` with each footprint polygon's flux times exp(−σ_t·L) at its
+    centroid (``absorption_weight``), per channel: one integration per distinct extinction value
+    (a grey medium costs one, a coloured one three). options: as ``integrate_texels`` (its own
+    ``weights`` are kept, applied too). Returns ``AbsorbedTexels``."""
+    from .footprints import integrate_texels
+
+    extra = tuple(options.pop("weights", ()))
+    sigma = medium.extinction
+    done, per_channel = {}, []
+    for channel in range(CHANNELS):
+        key = float(sigma[channel])
+        if key not in done:
+            done[key] = integrate_texels(beams, uv, positions, normals, width, height,
+                                         weights=(absorption_weight(medium, beams, channel), *extra), **options)
+        per_channel.append(done[key])
+    first = per_channel[0]
+    return AbsorbedTexels(np.stack([r.irradiance for r in per_channel], axis=1), first.patch_area,
+                          np.array([r.flux for r in per_channel]), sum(r.pairs for r in done.values()))
