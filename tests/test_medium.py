@@ -14,6 +14,7 @@ from addon.core.medium import (
     check_medium,
     henyey_greenstein,
     medium_from_material,
+    medium_warnings,
     unlit_by_medium,
 )
 from helpers import IOR, field_beams, sun, sun_to_light
@@ -143,3 +144,19 @@ def test_a_dense_medium_warns_with_the_reason():
     assert unlit_by_medium(CLEAR, -0.05, "Floor", -3.0) is None
     assert unlit_by_medium(dense, -0.05, "Floor", -1.0) is None
     assert unlit_by_medium(check_medium(PURE_WATER_ABSORPTION), -0.05, "Floor", -3.0) is None
+
+
+def test_frame_warnings_name_the_dark_receivers():
+    """``medium_warnings`` over a frame's receivers: only the deep one, under a dense medium."""
+    from addon.core.scene_data import ReceiverMesh
+
+    beams = field_beams(WaveField.flat(), EXTENT, 5, sun(sun_to_light(0.0)))
+
+    def floor(name, z):
+        corners = np.array([[[-1, -1, z], [1, -1, z], [0, 1, z]]], float)
+        return ReceiverMesh(name, np.zeros((1, 3, 2)), corners, np.tile([0, 0, 1.0], (1, 3, 1)), np.ones(3))
+
+    receivers = [floor("Shallow", -0.5), floor("Deep", -4.0)]
+    warnings = medium_warnings(check_medium(5.0), beams, receivers)
+    assert len(warnings) == 1 and warnings[0].startswith("Deep:")
+    assert medium_warnings(CLEAR, beams, receivers) == []

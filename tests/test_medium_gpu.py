@@ -60,6 +60,37 @@ def test_gpu_gather_absorption_matches_cpu_under_waves(gather):
     assert np.all(np.isfinite(gpu))
 
 
+
+def test_gpu_gather_absorption_with_underwater_shadows(gather):
+    """A ball shadows the floor (``state.reach``, REACH and MEDIUM together): the gather's
+    per-channel irradiance against the CPU kernel with ``blocked_below`` and the medium, rel-L1 ≤ 1%."""
+    from test_gpu import sphere_receiver
+
+    from addon.core import shadows
+    from addon.core.frame_state import FrameState
+    from addon.core.scene_data import ReceiverMesh
+
+    beams = field_beams(WaveField([0.02], [9.0], [3.0]), (-1.0, 1.0, -1.0, 1.0), 30, sun(sun_to_light(20.0)))
+    c = np.array([[-1, -1, -1.2], [1, -1, -1.2], [1, 1, -1.2], [-1, 1, -1.2]], float)
+    tris = np.array([[0, 1, 2], [0, 2, 3]])
+    floor = ReceiverMesh("Floor", np.zeros((2, 3, 2)), c[tris], np.tile([0, 0, 1.0], (2, 3, 1)), np.ones(3))
+    ball = sphere_receiver(np.array([0.0, 0.0, -0.6]), 0.25, 12)
+    state = FrameState.from_arrays(beams, [floor, ball])
+    state.reach = shadows.refracted_reach(beams, [floor, ball])
+    g = np.linspace(-0.6, 0.6, 41)
+    x, y = np.meshgrid(g, g)
+    points = np.stack([x.ravel(), y.ravel(), np.full(x.size, -1.2)], axis=1)
+    normals = np.tile([0, 0, 1.0], (len(points), 1))
+    medium = check_medium(SIGMA, 0.1)
+    v, h = gather.GatherPass().light_sums(state, points, None, 0, medium=medium)
+    gpu = gather.resolve_irradiance(beams, v, h, normals, "vector")
+    blocked = state.reach.corner_heights(np.arange(len(beams)), 0)
+    cpu = irradiance_at_points(beams, points, normals, blocked_below=blocked, medium=medium)
+    free = irradiance_at_points(beams, points, normals, medium=medium)
+    assert cpu.sum() < 0.95 * free.sum()  # the ball's shadow is on the floor
+    for channel in range(3):
+        assert rel_l1(gpu[:, channel], cpu[:, channel]) <= 1e-2
+
 @pytest.fixture(scope="module")
 def shafts():
     from addon.gpu_backend import require_gpu, screen, shafts
