@@ -88,13 +88,13 @@ CLEAR = Medium()
 
 
 def _channels(value, name, allow_zero=True):
-    """(3,) float64 from a scalar or 3 values, refused with one line naming ``name``."""
+    """(3,) float64 from one value or 3, refused with one line naming ``name``."""
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise CausticInputError(f"medium: {name} must be numbers (1/m), got {value!r}") from None
-    if array.ndim == 0:
-        array = np.full(CHANNELS, float(array))
+    if array.ndim == 0 or array.shape == (1,):
+        array = np.full(CHANNELS, float(array.reshape(-1)[0]))
     if array.shape != (CHANNELS,):
         raise CausticInputError(f"medium: {name} needs {CHANNELS} values (R, G, B in 1/m), got {array.size}")
     if not np.all(np.isfinite(array)):
