@@ -106,12 +106,15 @@ void main()
 #endif
   t[CUTS - 1] = hi;
   for (int k = 1; k < CUTS - 1; k++) t[k] = (t[k] > lo && t[k] < hi) ? t[k] : lo;
-  for (int k = 1; k < CUTS; k++) {  /* insertion sort */
-    float key = t[k];
-    int j = k - 1;
-    while (j >= 0 && t[j] > key) { t[j + 1] = t[j]; j--; }
-    t[j + 1] = key;
-  }
+  /* t[0] = lo and t[CUTS-1] = hi bound the rest: sort t[1 .. CUTS-2] with an optimal sorting
+   * network (constant indices; 12 or 25 compare-exchanges, checked on every 0-1 input) */
+#define CE(i, j) { float lo_ = min(t[i], t[j]); t[j] = max(t[i], t[j]); t[i] = lo_; }
+#ifdef REACH
+  CE(1, 4) CE(2, 8) CE(3, 6) CE(5, 9) CE(1, 8) CE(3, 5) CE(4, 9) CE(6, 7) CE(1, 3) CE(2, 4) CE(5, 6) CE(8, 9) CE(2, 5) CE(4, 7) CE(6, 8) CE(1, 2) CE(3, 5) CE(4, 6) CE(7, 9) CE(3, 4) CE(5, 6) CE(7, 8) CE(2, 3) CE(4, 5) CE(6, 7)
+#else
+  CE(1, 6) CE(2, 4) CE(3, 5) CE(2, 3) CE(4, 5) CE(1, 4) CE(3, 6) CE(1, 2) CE(3, 4) CE(5, 6) CE(2, 3) CE(4, 5)
+#endif
+#undef CE
 
 #if GAUSS_NODES == 2
   const float xg[2] = float[2](-0.5773502691896257, 0.5773502691896257);
