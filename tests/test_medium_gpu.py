@@ -236,3 +236,24 @@ def test_gpu_shafts_with_underwater_shadows_match_the_cpu(shafts):
     assert cpu.sum() < 0.97 * free.sum()  # 0.96
     for c in range(3):
         assert rel_l1(gpu_image[:, c], cpu[:, c]) <= 1e-2
+
+
+def test_gpu_shafts_end_at_occluders(shafts):
+    """An occluder (not a receiver) across the flat-water test's view 1.5 m from the camera ends
+    its rays there: every pixel within 3% of the analytic value with D = 1.5 m."""
+    from test_medium_shafts import analytic
+
+    from addon.core.scene_data import OccluderMesh
+
+    module, _ = shafts
+    beams = field_beams(WaveField.flat(), (-3.0, 3.0, -3.0, 3.0), 31, sun(sun_to_light(30.0), 2.0))
+    wall = quad("Wall", [[1.5, 1.5, -1.5], [1.5, -1.5, -1.5], [1.5, -1.5, -0.01], [1.5, 1.5, -0.01]], [-1, 0, 0])
+    panel = OccluderMesh("Panel", np.array([[0.0, -1.5, -1.5], [0.0, 1.5, -1.5], [0.0, 1.5, -0.01],
+                                            [0.0, -1.5, -0.01]]), np.array([[0, 1, 2], [0, 2, 3]]))
+    eye = np.array([-1.5, 0.0, -0.5])
+    medium = check_medium(SIGMA, 0.1)
+    result = module.render_shafts(beams, [wall], ortho_along_x(eye, 1.0, 0.1, 0.0, 10.0), eye, 32, 8, medium,
+                                  occluders=[panel])
+    depth = 0.5 - 0.1 * ((np.arange(8) + 0.5) / 8 * 2 - 1)
+    expected = np.stack([analytic(medium, 30.0, h, 1.5, (1.0, 0.0, 0.0), 2.0, (1.0, 1.0, 1.0)) for h in depth])
+    assert np.max(np.abs(result.image.reshape(8, 32, 3) / expected[:, None, :] - 1.0)) < 0.03

@@ -8,9 +8,10 @@ volume (``shafts_vert.glsl``: the screen pass's proxy, also passing its position
 only and with no depth test, so every pixel whose view ray crosses the proxy is shaded once per
 beam. ``shafts_frag.glsl`` finds the pieces of the ray inside the beam exactly (roots of its
 three quadratic edge functions along the ray, its top plane, its drawn span and the near
-clipping plane), ends the ray at the receiver of the G-buffer (the screen pass's ``GBufferPass``,
-composed, or a position texture given), integrates the in-scatter over each piece with
-Gauss–Legendre and adds it into an RGBA32F target: RGB radiance, W·m⁻²·sr⁻¹.
+clipping plane), ends the ray at the nearest receiver or occluder (``state.scene.occluders``;
+both drawn by a ``screen.GBufferPass`` of its own, composed) or at a position texture given,
+integrates the in-scatter over each piece with Gauss–Legendre and adds it into an RGBA32F
+target: RGB radiance, W·m⁻²·sr⁻¹.
 
 Underwater shadows (``state.reach``): each corner's light stops at its ray's first hit on any
 object (``RefractedReach.z_first``), so the shafts fade across a beam behind an occluder as the
@@ -29,7 +30,7 @@ from ..core import beam_layout, shadows
 from ..core.hierarchy import frustum_planes
 from ..core.medium import GAUSS_NODES
 from . import resources, shaders
-from .frame_gpu import MAX_BEAMS, frame_gpu
+from .frame_gpu import MAX_BEAMS, frame_gpu, receiver_batch
 from .packing import pack_draw_list
 
 
@@ -169,6 +170,8 @@ class ShaftPass:
     def __init__(self):
         self.targets = resources.SizedTargets(self._make_targets)
         self._draw_list = None
+        self._ends = None  # (state, batch of its receivers and occluders)
+        self.gbuffer = None  # a screen.GBufferPass of its own (the screen pass's targets stay as they are)
 
     @staticmethod
     def _make_targets(width, height):
@@ -184,17 +187,33 @@ class ShaftPass:
         self._draw_list = (key, state, draw_list)
         return draw_list
 
+    def ends_batch(self, state):
+        """One triangle batch of the state's receivers and occluders (where view rays end), kept
+        for the last state; occluders get id −1 and their face normals."""
+        if self._ends is None or self._ends[0] is not state:
+            from ..core.scene_data import ReceiverMesh
+
+            ends = list(state.receivers)
+            for occluder in getattr(state.scene, "occluders", None) or ():
+                corners = np.asarray(occluder.vertices, np.float64)[np.asarray(occluder.triangles, np.int64)]
+                if not len(corners):
+                    continue
+                normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+                normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+                ends.append(ReceiverMesh(occluder.name, np.zeros(corners.shape[:2] + (2,)), corners,
+                                         np.repeat(normal[:, None], 3, axis=1), np.zeros(3)))
+            ids = [*range(len(state.receivers)), *([-1] * (len(ends) - len(state.receivers)))]
+            self._ends = (state, receiver_batch(ends, ids) if ends else None)
+        return self._ends[1]
+
     def render(self, state, view, medium, surface_z=0.0, culling="hierarchical", gbuf_pos=None, renderer=None,
                readback=True, timed=False, nodes=GAUSS_NODES):
         """Shafts of ``state`` seen through ``view`` (``screen.View``) in ``medium``; returns a
         ``ShaftResult``. surface_z: the water's mean plane (m, water space), where view rays enter
-        the water; gbuf_pos: the screen pass's G-buffer position texture of this view (else the
-        G-buffer is drawn here with ``renderer``'s ``GBufferPass``); renderer: a ``ScreenRenderer``
-        (default: the shared one). The draw list (``shaft_draw_list``) is cached for the last view.
+        the water; gbuf_pos: a position texture of this view (w > 0.5: covered) where the rays end
+        (default: the receivers and occluders drawn here, ``ends_batch``); renderer: unused, kept
+        for callers that pass the screen pass's. The draw list (``shaft_draw_list``) is cached for the last view.
         nodes: Gauss–Legendre nodes per piece (2 or 4)."""
-        from . import shared
-
-        renderer = renderer or shared("screen")
         width, height = view.width, view.height
         timing, clock = {}, [time.perf_counter()]
 
@@ -213,8 +232,17 @@ class ShaftPass:
         lap("cull+clamp")
         with resources.saved_state():
             if gbuf_pos is None and draw_list is not None and draw_list.drawn:
-                gbuf_pos = renderer.gbuffer.run(frame_gpu(state).receiver_batch(), view.view_proj, width, height)[0]
-                lap("G-buffer", renderer.gbuffer.targets(width, height)[2])
+                from .screen import GBufferPass
+
+                self.gbuffer = self.gbuffer or GBufferPass()
+                batch = self.ends_batch(state)
+                if batch is None:
+                    gbuf_pos = self.gbuffer.targets(width, height)[0][0]
+                    with self.gbuffer.targets(width, height)[2].bind():
+                        self.gbuffer.targets(width, height)[2].clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+                else:
+                    gbuf_pos = self.gbuffer.run(batch, view.view_proj, width, height)[0]
+                lap("ends", self.gbuffer.targets(width, height)[2])
             self._draw(program, fb, state, view, medium, surface_z, draw_list, gbuf_pos)
             lap("shafts", fb)
         result = ShaftResult(texture=out, drawn=0 if draw_list is None else draw_list.drawn, timing=timing)
@@ -259,17 +287,22 @@ class ShaftPass:
     def free(self):
         self.targets.free()
         self._draw_list = None
+        self._ends = None
+        if self.gbuffer is not None:
+            self.gbuffer.free()
 
 
 def render_shafts(beams, receivers, view_proj, eye, width, height, medium, surface_z=0.0, culling="hierarchical",
-                  timed=False, nodes=GAUSS_NODES):
-    """Shafts of ``beams`` with ``receivers`` (``ReceiverMesh`` list, which end the view rays) from
-    arrays, without a scene (tests, benchmarks): a ``FrameState`` and a ``ScreenRenderer`` are made
-    for them. Returns the ``ShaftResult`` (image read back)."""
-    from ..core.frame_state import FrameState
-    from .screen import ScreenRenderer, View
+                  timed=False, nodes=GAUSS_NODES, occluders=()):
+    """Shafts of ``beams`` with ``receivers`` (``ReceiverMesh`` list) and ``occluders``
+    (``OccluderMesh`` list), which end the view rays, from arrays, without a scene (tests,
+    benchmarks): a ``FrameState`` is made for them. Returns the ``ShaftResult`` (image read back)."""
+    from types import SimpleNamespace
 
-    state = FrameState.from_arrays(beams, receivers)
+    from ..core.frame_state import FrameState
+    from .screen import View
+
+    state = FrameState.from_arrays(beams, receivers, scene=SimpleNamespace(receivers=receivers,
+                                                                          occluders=list(occluders)))
     view = View(np.asarray(view_proj, np.float64), np.asarray(eye, np.float64), width, height)
-    return ShaftPass().render(state, view, medium, surface_z, culling, renderer=ScreenRenderer(), timed=timed,
-                              nodes=nodes)
+    return ShaftPass().render(state, view, medium, surface_z, culling, timed=timed, nodes=nodes)
