@@ -132,3 +132,21 @@ def test_blocked_light_scatters_no_shafts():
     assert free.tobytes() == never.tobytes() and free.sum() > 0
     half = shaft_radiance(beams, o, v, np.full(len(o), 3.0), medium, blocked_below=np.full((len(beams), 3), -0.6))
     assert 0 < half.sum() < free.sum()
+
+
+def test_awkward_rays_stay_finite():
+    """Rays straight down, straight up, along beam edges, through a focus, from above the water, with
+    s_max infinite or 0: every value finite and ≥ 0 (no NaN, no inf)."""
+    focus = WaveField([0.08], [6.0], [0.0])  # strong waves: foci within a metre
+    beams = field_beams(focus, (-1.0, 1.0, -1.0, 1.0), 21, sun(sun_to_light(0.0)), ior=1.333)
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(200, 3))
+    v[:20] = [0.0, 0.0, -1.0]
+    v[20:40] = [0.0, 0.0, 1.0]
+    v[40:60] = [1.0, 0.0, 0.0]
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    o = np.column_stack([rng.uniform(-0.8, 0.8, (200, 2)), rng.uniform(-1.5, 0.5, 200)])
+    o[40:60, 1] = 0.0  # along the grid line y = 0 (beam edges)
+    s_max = rng.choice([np.inf, 0.0, 1.0, 3.0], size=200)
+    got = shaft_radiance(beams, o, v, s_max, check_medium(PURE, 0.2, 0.9), z_bottom=-2.0)
+    assert np.all(np.isfinite(got)) and np.all(got >= 0.0) and got.sum() > 0
