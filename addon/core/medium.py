@@ -415,13 +415,18 @@ def medium_warnings(medium, beams, receivers):
 
 def absorption_weight(medium, beams, channel):
     """A centroid weight for ``footprints.integrate_texels(weights=...)``: f(sites) → (m,)
-    exp(−σ_t[channel]·L) at each clipped footprint polygon's centroid, L the path (m) back along the
-    light's direction there to the plane of its beam's water triangle (= (z_surface − z)/|d_z| on
-    flat water; L is linear across a footprint, so its centroid value is exact to second order).
-    ``beams``: the ``BeamSet`` being integrated (the sites' ``beam`` rows index it)."""
+    exp(−σ_t[channel]·L) at each clipped footprint polygon's centroid, L the refracted path (m) from
+    the water to it: the sites' ``path_length`` ((z_surface − z)/|d_z| along the ray through the
+    kept part's β centroid) where they carry it, else the path back along the light's direction to
+    the plane of the beam's water triangle (the same on flat water). L is linear across a
+    footprint, so its centroid value is exact to second order. ``beams``: the ``BeamSet`` being
+    integrated (the sites' ``beam`` rows index it)."""
     sigma = float(medium.extinction[channel])
 
     def weight(sites):
+        given = getattr(sites, "path_length", None)
+        if given is not None:
+            return np.exp(-sigma * np.maximum(np.asarray(given, dtype=np.float64), 0.0))
         top = beams.top[sites.beam]
         normal = np.cross(top[:, 1] - top[:, 0], top[:, 2] - top[:, 0])
         normal *= np.where(normal[:, 2:3] < 0.0, -1.0, 1.0)
