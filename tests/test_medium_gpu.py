@@ -192,7 +192,7 @@ def bench(width=320, height=240, n=80, repeats=3, nodes=4):
     best = {}
     for _ in range(repeats):
         r = renderer.render(state, view, timed=True)
-        s = shaft_pass.render(state, view, medium, renderer=renderer, timed=True, nodes=nodes)
+        s = shaft_pass.render(state, view, medium, timed=True, nodes=nodes)
         for key, value in (("beam accumulation", r.timing["beam accumulation"]), ("shafts", s.timing["shafts"])):
             best[key] = min(best.get(key, np.inf), value)
     print(f"{len(beams)} beams, {width}x{height}: screen drew {r.drawn}, shafts drew {s.drawn}; "
@@ -224,7 +224,7 @@ def test_gpu_shafts_with_underwater_shadows_match_the_cpu(shafts):
     view = screen.View(vp, eye, width, height)
     medium = check_medium(SIGMA, 0.3, 0.3)
     renderer = screen.ScreenRenderer()
-    gpu_image = module.ShaftPass().render(state, view, medium, renderer=renderer).image.reshape(-1, 3)
+    gpu_image = module.ShaftPass().render(state, view, medium).image.reshape(-1, 3)
     seen = renderer.render(state, view, keep_gbuffer=True)
     o, v = module.view_rays(vp, eye, width, height)
     s_max = np.where(seen.covered.ravel(), np.sum((seen.positions.reshape(-1, 3) - o) * v, axis=1), FAR)

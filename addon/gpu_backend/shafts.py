@@ -206,14 +206,14 @@ class ShaftPass:
             self._ends = (state, receiver_batch(ends, ids) if ends else None)
         return self._ends[1]
 
-    def render(self, state, view, medium, surface_z=0.0, culling="hierarchical", gbuf_pos=None, renderer=None,
-               readback=True, timed=False, nodes=GAUSS_NODES):
+    def render(self, state, view, medium, surface_z=0.0, culling="hierarchical", gbuf_pos=None, readback=True,
+               timed=False, nodes=GAUSS_NODES):
         """Shafts of ``state`` seen through ``view`` (``screen.View``) in ``medium``; returns a
         ``ShaftResult``. surface_z: the water's mean plane (m, water space), where view rays enter
         the water; gbuf_pos: a position texture of this view (w > 0.5: covered) where the rays end
-        (default: the receivers and occluders drawn here, ``ends_batch``); renderer: unused, kept
-        for callers that pass the screen pass's. The draw list (``shaft_draw_list``) is cached for the last view.
-        nodes: Gauss–Legendre nodes per piece (2 or 4)."""
+        (default: the receivers and occluders drawn here, ``ends_batch``). The draw list
+        (``shaft_draw_list``) is cached for the last view. nodes: Gauss–Legendre nodes per piece
+        (2 or 4)."""
         width, height = view.width, view.height
         timing, clock = {}, [time.perf_counter()]
 
