@@ -297,3 +297,58 @@ def test_method_switch():
     assert np.abs(quadric - base).max() > 1e-3 and np.abs(quadric - cubic).max() > 1e-3
     with pytest.raises(ValueError):
         estimate_normals(vertices, triangles, "loop")
+
+
+def test_topology_cache_reuses_and_is_invalidated():
+    """``TopologyCache`` (the rings and the factorised fits of one water topology, used by every
+    frame build): an animated height field (z changes, xy and triangles stay) hits the cache and
+    gives bit for bit the uncached normals; a changed triangle array (one diagonal flipped, the
+    same count), a reordered one, a welded vertex (a new duplicate) or moved xy each give the
+    uncached result of the new mesh, never the stale one. Steep rings (a sphere: fitted in
+    their own tangent frames each frame) too. The fits themselves differ from a direct solve of
+    each system only by rounding: cubic and quadric are exact on cubic and quadratic fields
+    (``test_cubic_exact_on_cubic_height_fields``, ``test_exact_on_planes_and_paraboloids``)."""
+    from addon.core.normals import TopologyCache
+
+    vertices, triangles = irregular_mesh(FIELD, (-0.5, 0.5, -0.5, 0.5), 30)
+    cache = TopologyCache()
+
+    def both(v, t, degree=3):
+        base = vertex_normals(v, t)
+        return smooth_normals(v, t, base, degree=degree, cache=cache), smooth_normals(v, t, base, degree=degree)
+
+    for degree in (3, 2):
+        cached, plain = both(vertices, triangles, degree)
+        np.testing.assert_array_equal(cached, plain)
+    misses = cache.misses
+    for k in range(3):  # frames of an animation: only z moves
+        moved = vertices.copy()
+        moved[:, 2] = FIELD.height(moved[:, 0] + 0.05 * k, moved[:, 1])
+        cached, plain = both(moved, triangles)
+        np.testing.assert_array_equal(cached, plain)
+    assert cache.misses == misses and cache.hits >= 3
+    flipped = triangles.copy()
+    q = flipped.reshape(-1, 2, 3)[5]
+    a, b, c, d = q[0, 0], q[0, 1], q[0, 2], q[1, 2]  # (a, b, c), (a, c, d) → (a, b, d), (b, c, d)
+    flipped.reshape(-1, 2, 3)[5] = [[a, b, d], [b, c, d]]
+    changed = [flipped, triangles[::-1].copy()]
+    for t in changed:
+        cached, plain = both(vertices, t)
+        np.testing.assert_array_equal(cached, plain)
+    assert cache.misses == misses + 2
+    stale = smooth_normals(vertices, triangles, vertex_normals(vertices, triangles), cache=cache)
+    assert not np.array_equal(stale, both(vertices, flipped)[1])  # the flip changes some normals
+    shifted = vertices.copy()
+    shifted[:, :2] *= 1.01  # xy moved: the stencils are refitted (the rings reused)
+    shifted[:, 2] = FIELD.height(shifted[:, 0], shifted[:, 1])
+    cached, plain = both(shifted, triangles)
+    np.testing.assert_array_equal(cached, plain)
+    welded = np.vstack([vertices, vertices[triangles[7, 0]]])  # a duplicate vertex takes one corner
+    t = triangles.copy()
+    t[7, 0] = len(vertices)
+    cached, plain = both(welded, t)
+    np.testing.assert_array_equal(cached, plain)
+    sphere, quads = cube_sphere(17)  # seams welded; rings below 30° elevation fitted in tilted frames
+    for radius in (1.0, 1.02):
+        cached, plain = both(sphere * radius, quads)
+        np.testing.assert_array_equal(cached, plain)

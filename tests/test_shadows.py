@@ -615,3 +615,54 @@ def test_degenerate_inputs_stay_finite():
     assert len(none.rows) == 0 and none.stats["beams_culled"] == 0
     reach = shadows.refracted_reach(beams, [])
     assert np.all(reach.first == -1) and np.all(np.isneginf(reach.z_first))
+
+
+# ----------------------------------------------------------------------------- culling's cost model
+def test_shadow_cull_cost_model_decides_both_ways(culled_scene):
+    """``frame_state.shadow_cull_decision``: under the board (a few hundred partly lit beams of
+    28 000) the predicted saving is below the predicted cost, so culling is skipped; with every
+    water vertex half lit (every beam partly lit) it is predicted to pay and runs; ``forced`` runs
+    it either way. The predictions are the stated formula of the model's constants."""
+    from addon.core import frame_state
+
+    w, vis, beams, _, _, _, _ = culled_scene
+    triangles = len(w.triangles)
+    skip = frame_state.shadow_cull_decision(beams, vis, triangles)
+    assert not skip["run"] and "≤ predicted cost" in skip["why"]
+    assert 0 < skip["partly_lit"] < 0.05 * len(beams)
+    cost = 1e-3 * (frame_state.CULL_US_PER_TRIANGLE * triangles + frame_state.UPDATE_US_PER_BEAM * len(beams))
+    assert skip["predicted_cost_ms"] == pytest.approx(cost, abs=1e-3)
+    assert skip["predicted_saving_ms"] == pytest.approx(1e-3 * frame_state.DOWNSTREAM_US_PER_BEAM
+                                                        * frame_state.CULLED_SHARE_OF_PARTLY_LIT
+                                                        * skip["partly_lit"], abs=1e-3)
+    half = np.full(len(w.vertices), 0.5)
+    run = frame_state.shadow_cull_decision(beams, half, triangles)
+    assert run["run"] and run["partly_lit"] == len(beams) and run["predicted_saving_ms"] > run["predicted_cost_ms"]
+    assert frame_state.shadow_cull_decision(beams, vis, triangles, forced=True)["run"]
+
+
+def test_shadow_cull_skipped_by_the_cost_model_in_the_frame_build():
+    """Through ``build_frame_state``: the board over wavy water at S_min 0.65 is left unculled
+    with the model's reason in ``passes`` (its beams bit for bit those of S_min = 1), and forcing
+    ``shadow_cull`` culls and records the model's prediction beside what it did."""
+    from addon.core.frame_state import FrameOptions, build_frame_state
+    from addon.core.scene_data import ReceiverMesh, SceneData
+    from addon.core.water_space import WaterSpace
+
+    field = WaveField([0.01, 0.008], [6.0, -3.0], [2.0, 7.0], [0.0, 1.0])
+    w = water(field, (-2.0, 2.0, -2.0, 2.0), 120)
+    board = box_mesh((-2.0, -1.45, 0.87), (-0.4, -0.95, 0.93))
+    c = np.array([[-2.0, -2.0, -1.5], [2.0, -2.0, -1.5], [2.0, 2.0, -1.5], [-2.0, 2.0, -1.5]])
+    tris = np.array([[0, 1, 2], [0, 2, 3]])
+    floor = ReceiverMesh("Floor", ((c[:, :2] + 2.0) / 4.0)[tris], c[tris], np.tile([0.0, 0.0, 1.0], (2, 3, 1)))
+    data = SceneData(WaterSpace(np.zeros(3), np.eye(3)), w, [floor], LIGHT, IOR, occluders=[board])
+    planned = build_frame_state(data, FrameOptions(normals="mesh", shadow_tolerance=0.65), 0)
+    plain = build_frame_state(data, FrameOptions(normals="mesh", shadow_tolerance=1.0), 0)
+    forced = build_frame_state(data, FrameOptions(normals="mesh", shadow_tolerance=0.65,
+                                                  force=frozenset({"shadow_cull"})), 0)
+    assert planned.passes["shadow_cull"].startswith("skipped: cost model:")
+    np.testing.assert_array_equal(planned.beams.vertex_ids, plain.beams.vertex_ids)
+    np.testing.assert_array_equal(planned.beams.power, plain.beams.power)
+    assert forced.passes["shadow_cull"]["beams_culled"] > 0
+    assert forced.passes["shadow_cull"]["cost_model"].endswith("(forced)")
+    assert set(planned.timing) >= {"normals", "visibility", "beams", "hierarchy", "shadow_cull", "unreached"}

@@ -81,10 +81,11 @@ def scene_data(occluders, receivers=None, n=MESH, field=FIELD, extent=EXTENT):
 
 def frame(occluders, s_min=1.0, shadows=True, **scene):
     """The ``FrameState`` of a scene (Blender's mesh normals, as the reference's beams use; every
-    beam kept, also those reaching no receiver, so its beams are those built directly)."""
+    beam kept, also those reaching no receiver, so its beams are those built directly; shadow
+    culling run wherever S_min < 1, whatever its cost model predicts)."""
     return build_frame_state(scene_data(occluders, **scene),
                              FrameOptions(normals="mesh", shadows=shadows, shadow_tolerance=s_min,
-                                          force=frozenset({"unreached"})), 0)
+                                          force=frozenset({"unreached", "shadow_cull"})), 0)
 
 
 def _blocked(state, rows, index, shadows=True):

@@ -20,6 +20,7 @@ Drawing (camera views, the viewport, UV bakes) only reads a state; GPU passes ke
 data (beam textures, receiver batches) in ``gpu``, created on first draw.
 """
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +47,8 @@ class FrameState:
     order, then occluders), None where no underwater object can shadow a receiver; passes:
     what each optional stage did (or why it did not run); mesh: the (refined) water mesh the
     beams came from (vertices, triangles, normals); gpu: GPU data of this state (set by
-    ``gpu_backend.frame_gpu``).
+    ``gpu_backend.frame_gpu``); timing: seconds per stage of ``build_frame_state`` (``STAGES``,
+    those that ran, in order).
     """
 
     frame: int
@@ -59,6 +61,7 @@ class FrameState:
     reach: object = None
     passes: dict = field(default_factory=dict)
     mesh: object = None
+    timing: dict = field(default_factory=dict)
     gpu: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -144,23 +147,44 @@ def water_normals(water, method):
         return normals, "split"
     if method == "cubic":
         return water_normals_module.estimate_normals(water.vertices, water.triangles, "cubic",
-                                                     base_normals=water.normals), "cubic"
+                                                     base_normals=water.normals,
+                                                     cache=water_normals_module.TOPOLOGY_CACHE), "cubic"
     return water.normals, "mesh"
+
+
+STAGES = ("normals", "refine", "visibility", "beams", "hierarchy", "shadow_cull", "unreached", "underwater")
+
+
+class _Stopwatch:
+    """Seconds per stage, each lap charged to the stage named (``FrameState.timing``)."""
+
+    def __init__(self):
+        self.timing = {}
+        self.last = time.perf_counter()
+
+    def lap(self, stage):
+        now = time.perf_counter()
+        self.timing[stage] = self.timing.get(stage, 0.0) + now - self.last
+        self.last = now
 
 
 def build_frame_state(data, options, frame, previous=None):
     """The ``FrameState`` of one frame's ``SceneData`` (see the module docstring).
 
     previous: the state of the frame before: its hierarchy is reused (and updated, so do not
-    draw ``previous`` again) while the beam mesh keeps its topology and place.
+    draw ``previous`` again) while the beam mesh keeps its topology and place. The state's
+    ``timing`` holds the seconds of each stage (``STAGES``) that ran.
     """
+    clock = _Stopwatch()
     water, light, passes = data.water, data.light, {}
     boxes = receiver_boxes(data.receivers)
     z_bottom = float(boxes[:, 0, 2].min()) - 2 * SPAN_PAD if len(boxes) else 0.0
     normals, passes["normals"] = water_normals(water, options.normals)
     mesh = BeamMesh(water.vertices, water.triangles, normals)
+    clock.lap("normals")
     if options.refine > 1 or options.refine_adaptive:
         mesh, passes["refine"] = _refined(mesh, options, light, data.ior, boxes)
+        clock.lap("refine")
     visibility = None
     if options.shadows:
         stats = {}
@@ -172,22 +196,31 @@ def build_frame_state(data, options, frame, previous=None):
             passes["light_visibility"] = "skipped: no occluder overlaps the water in the light's view"
         else:
             passes["light_visibility"] = stats
+        clock.lap("visibility")
     beams = build_beams(mesh.vertices, mesh.triangles, mesh.normals, light, data.ior, light_weights=visibility)
+    clock.lap("beams")
     hierarchy = _reusable_hierarchy(previous, mesh)
     if hierarchy is None:
         hierarchy = BeamHierarchy.build(mesh.vertices, mesh.triangles)
     hierarchy.update(beams, z_bottom)
+    clock.lap("hierarchy")
     if visibility is not None and options.shadow_tolerance < 1.0 and len(beams):
-        cut = shadow_casting.shadow_cull(hierarchy, beams, visibility, options.shadow_tolerance, water=mesh)
-        passes["shadow_cull"] = cut.stats
-        if len(cut.culled):
-            beams = beams.subset(cut.rows)
-            hierarchy.update(beams, z_bottom)
+        decision = shadow_cull_decision(beams, visibility, len(mesh.triangles), "shadow_cull" in options.force)
+        if decision["run"]:
+            cut = shadow_casting.shadow_cull(hierarchy, beams, visibility, options.shadow_tolerance, water=mesh)
+            passes["shadow_cull"] = {**cut.stats, "cost_model": decision["why"]}
+            if len(cut.culled):
+                beams = beams.subset(cut.rows)
+                hierarchy.update(beams, z_bottom)
+        else:
+            passes["shadow_cull"] = "skipped: " + decision["why"]
+        clock.lap("shadow_cull")
     elif options.shadows:
         passes["shadow_cull"] = "skipped: " + ("S_min = 1 culls nothing" if visibility is not None
                                                else "no occluder shadows the water")
     if len(beams) and len(boxes):
         beams, passes["unreached"] = _drop_unreached(beams, hierarchy, boxes, z_bottom, "unreached" in options.force)
+        clock.lap("unreached")
     reach = None
     if options.shadows:
         objects = list(data.receivers) + list(data.occluders)  # ids: receivers first (virtual ones block nothing)
@@ -199,8 +232,42 @@ def build_frame_state(data, options, frame, previous=None):
             passes["underwater_shadows"] = stats
         else:
             passes["underwater_shadows"] = "skipped: no underwater object lies between the water and another"
+        clock.lap("underwater")
     return FrameState(frame, data, beams, hierarchy, boxes, z_bottom, warnings=list(data.warnings), reach=reach,
-                      passes=passes, mesh=mesh)
+                      passes=passes, mesh=mesh, timing=clock.timing)
+
+
+# The cost model of shadow culling (µs; measured on the 2-core machine of docs/performance.md with
+# ``./dev bench shadows``, numpy, one frame state): culling walks every water triangle (its
+# leaf's shadowed area) and, when it culls, updates the hierarchy for the beams kept; what it
+# saves downstream is at most the work of the beams it drops, and it drops only partly lit
+# beams (wholly shadowed ones are dropped when built) of leaves shadowed beyond S_min.
+CULL_US_PER_TRIANGLE = 0.16
+UPDATE_US_PER_BEAM = 0.25
+DOWNSTREAM_US_PER_BEAM = 5.0  # a beam's share of the default bake (exact integration) or the GPU beam pass
+CULLED_SHARE_OF_PARTLY_LIT = 0.25  # measured: culled beams / partly lit beams at S_min 0.65 (demo pool)
+
+
+def shadow_cull_decision(beams, visibility, triangles, forced=False, downstream_us=DOWNSTREAM_US_PER_BEAM):
+    """Whether hierarchical shadow culling is predicted to save more than it costs this frame.
+
+    beams: the frame's ``BeamSet``; visibility (V,) the water vertices' light visibility;
+    triangles: the water triangles culling walks. Predicted cost: CULL_US_PER_TRIANGLE per
+    triangle + UPDATE_US_PER_BEAM per beam; predicted saving: downstream_us per beam it is
+    expected to drop (CULLED_SHARE_OF_PARTLY_LIT of the partly lit beams, the only ones it can
+    drop). Returns {"run", "why", "partly_lit", "predicted_cost_ms", "predicted_saving_ms"};
+    ``forced`` runs it whatever the model says.
+    """
+    ids = np.asarray(beams.vertex_ids, dtype=np.int64)
+    vis = np.asarray(visibility, dtype=np.float64)
+    partly = int(np.count_nonzero(np.min(vis[ids], axis=1) < 1.0)) if len(ids) else 0
+    cost = 1e-3 * (CULL_US_PER_TRIANGLE * triangles + UPDATE_US_PER_BEAM * len(ids))
+    saving = 1e-3 * downstream_us * CULLED_SHARE_OF_PARTLY_LIT * partly
+    run = forced or saving > cost
+    why = (f"cost model: {partly} partly lit beams, predicted saving {saving:.1f} ms "
+           f"{'>' if saving > cost else '≤'} predicted cost {cost:.1f} ms" + (" (forced)" if forced else ""))
+    return {"run": run, "why": why, "partly_lit": partly, "predicted_cost_ms": round(cost, 3),
+            "predicted_saving_ms": round(saving, 3)}
 
 
 def _drop_unreached(beams, hierarchy, boxes, z_bottom, forced):

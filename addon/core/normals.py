@@ -25,6 +25,8 @@ welded for the fit and share its normal, unless their base normals differ by mor
 ``FOLD_ANGLE`` (a real crease: they keep theirs).
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .beams import canonical_vertex_ids
@@ -46,7 +48,7 @@ PAIR_BUDGET = 1 << 17  # (vertex, neighbour) pairs handled at once (memory bound
 _UP = np.array([0.0, 0.0, 1.0])
 
 
-def estimate_normals(vertices, triangles, method=CUBIC, base_normals=None):
+def estimate_normals(vertices, triangles, method=CUBIC, base_normals=None, cache=None):
     """Unit vertex normals (V, 3) by ``method`` (one of ``METHODS``, the UI's switch).
 
     ``blender``: corner-angle weighted face normals (or ``base_normals`` when given, e.g.
@@ -61,10 +63,10 @@ def estimate_normals(vertices, triangles, method=CUBIC, base_normals=None):
         base_normals = vertex_normals(vertices, triangles)
     if method == BLENDER:
         return np.asarray(base_normals, dtype=np.float64)
-    return smooth_normals(vertices, triangles, base_normals, degree=3 if method == CUBIC else 2)
+    return smooth_normals(vertices, triangles, base_normals, degree=3 if method == CUBIC else 2, cache=cache)
 
 
-def smooth_normals(vertices, triangles, base_normals=None, rings=2, degree=3):
+def smooth_normals(vertices, triangles, base_normals=None, rings=2, degree=3, cache=None):
     """Vertex normals (V, 3) of local least-squares height fits over each vertex's ``rings``-ring.
 
     vertices (V, 3) m, triangles (T, 3) vertex indices (any triangulation, boundaries,
@@ -94,18 +96,14 @@ def smooth_normals(vertices, triangles, base_normals=None, rings=2, degree=3):
     welded = welded[np.all(finite[welded], axis=1)]
     group_normal = _unit(_sum_by(rep, base, count), fallback=_UP)  # mean normal of each welded position
 
-    indptr, ring = vertex_rings(welded, count, rings)
-    boundary = boundary_vertices(welded, count)
-    # Corners and other small rings reach one ring further (up to two) for enough neighbours.
-    one_ptr, one_dst = _one_ring(welded, count)
-    for _ in range(2):
-        need = np.where(boundary | (degree == 2), MIN_NEIGHBOURS[2], MIN_NEIGHBOURS[3])
-        short = np.flatnonzero((np.diff(indptr) < need + 3) & (np.diff(indptr) > 0))
-        if not len(short):
-            break
-        indptr, ring = _widen_rings(indptr, ring, one_ptr, one_dst, short)
     axis = np.where((group_normal @ _UP >= np.cos(HEIGHT_FIELD_ANGLE))[:, None], _UP, group_normal)
-    fitted, ok = _fit_gradients(vertices, indptr, ring, axis, group_normal, boundary, degree)
+    if cache is None:
+        indptr, ring, boundary = _rings_for_fit(welded, count, rings, degree)
+        fitted, ok = _fit_gradients(vertices, indptr, ring, axis, group_normal, boundary, degree)
+    else:
+        topology = cache.get(welded, count, rings, degree)
+        fitted, ok = _fit_gradients(vertices, topology.indptr, topology.ring, axis, group_normal, topology.boundary,
+                                    degree, topology.stencils)
 
     result = base.copy()
     own = fitted[rep]  # each copy takes its welded position's fit ...
@@ -233,62 +231,61 @@ def _grow_ring(indptr, neighbours, one_ptr, one_dst, rows):
     return ptr, (np.concatenate(out) if out else np.zeros(0, dtype=np.int64))
 
 
-def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree):
+def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencils=None):
     """Fitted unit normals (V, 3) and a trust mask (V,) for the vertices that own rings.
 
     Vertices are processed in chunks of similar ring size (sorted by size), each ring padded
-    to the chunk's largest, so the normal equations are batched matrix products.
+    to the chunk's largest. Each fit is linear in the ring's heights: its gradient is
+    Σ_r c_r·h_r with stencils c (``_ring_stencils``) that depend only on the ring's position
+    in the fit's tangent plane. ``stencils``: a ``_StencilCache`` of the rings fitted over the
+    water plane (axis +z), reused where the vertices' xy are those it was made for (an
+    animated height field); the rows whose axis is tilted are fitted afresh.
     """
     count = len(vertices)
     normals = base.copy()
     ok = np.zeros(count, dtype=bool)
+    up = np.all(axis == _UP, axis=1)
+    chunks = stencils.chunks(vertices, indptr, ring, degree) if stencils is not None else None
+    if chunks is None:
+        chunks = [_ring_stencils(vertices, indptr, ring, rows, axis[rows], degree) for rows in _chunk_rows(indptr)]
+        refit = False  # fitted with their own axes already
+    else:
+        refit = True
     u, v = _tangent_basis(axis)
-    sizes = np.diff(indptr)
-    terms = 9 if degree == 3 else 5
-    order = np.argsort(sizes, kind="stable")
-    order = order[sizes[order] > 0]
-    start = 0
-    while start < len(order):
-        width = int(sizes[order[start]])
-        stop = start + max(1, PAIR_BUDGET // max(width, 1))
-        width = int(sizes[order[min(stop, len(order)) - 1]])
-        stop = min(len(order), start + max(1, PAIR_BUDGET // width))
-        rows = order[start:stop]
-        start = stop
-        width = int(sizes[rows[-1]])
-        slot = np.arange(width)
-        valid = slot[None, :] < sizes[rows][:, None]
-        nb = ring[np.where(valid, indptr[rows][:, None] + slot[None, :], 0)]  # (n, R)
-        d = vertices[nb] - vertices[rows][:, None, :]
-        x = np.einsum("nrj,nj->nr", d, u[rows])
-        y = np.einsum("nrj,nj->nr", d, v[rows])
-        h = np.einsum("nrj,nj->nr", d, axis[rows])
-        r2 = np.where(valid, x * x + y * y, 0.0)
-        used = np.count_nonzero(r2 > 0.0, axis=1)
-        scale = np.sqrt(r2.sum(axis=1) / np.maximum(used, 1))
-        inv = np.divide(1.0, scale, out=np.zeros_like(scale), where=scale > 0)[:, None]
-        x, y, h = x * inv, y * inv, h * inv
-        # Folds: a neighbour's normal far from the vertex's, or the ring not a graph over the frame.
-        fold = (np.einsum("nrj,nj->nr", base[nb], base[rows]) < np.cos(FOLD_ANGLE)) | (
-            np.einsum("nrj,nj->nr", base[nb], axis[rows]) <= 0.0)
+    columns = [np.ascontiguousarray(vertices[:, 2])] + [np.ascontiguousarray(base[:, k]) for k in range(3)]
+    columns = [None, None] + columns
+    for chunk in chunks:
+        rows = chunk.rows
+        tilted = ~up[rows]
+        if refit and tilted.any():  # rings steeper than HEIGHT_FIELD_ANGLE: fitted in their own frame, this frame
+            chunk = chunk.merged(_ring_stencils(vertices, indptr, ring, rows[tilted], axis[rows[tilted]], degree),
+                                 tilted)
+        nb, valid = chunk.nb, chunk.valid
+        if tilted.any():
+            h = np.einsum("nrj,nj->nr", vertices[nb] - vertices[rows][:, None, :], axis[rows])
+            # Folds: a neighbour's normal far from the vertex's, or the ring not a graph over the frame.
+            fold = (np.einsum("nrj,nj->nr", base[nb], base[rows]) < np.cos(FOLD_ANGLE)) | (
+                np.einsum("nrj,nj->nr", base[nb], axis[rows]) <= 0.0)
+        else:  # every axis is +z: the same values from the z column alone (d·ẑ is d_z exactly)
+            h = columns[2][nb] - columns[2][rows][:, None]
+            own = base[rows]
+            fold = ((columns[3][nb] * own[:, :1] + columns[4][nb] * own[:, 1:2] + columns[5][nb] * own[:, 2:])
+                    < np.cos(FOLD_ANGLE)) | (columns[5][nb] <= 0.0)
         folded = np.any(fold & valid, axis=1)
-        weight = np.exp(-0.5 * (x * x + y * y) / WEIGHT_WIDTH**2) * (r2 > 0.0)
-        basis = _monomials(x, y, terms)  # (n, R, terms)
-        weighted = basis * weight[:, :, None]
-        matrix = np.matmul(weighted.transpose(0, 2, 1), basis)
-        rhs = np.einsum("nrk,nr->nk", weighted, h)
+        finite = np.all(np.isfinite(h), axis=1)
         gradient = np.zeros((len(rows), 2))
         trusted = np.zeros(len(rows), dtype=bool)
         for deg in (3, 2) if degree == 3 else (2,):
-            k = 9 if deg == 3 else 5
-            want = ~trusted & ~folded & (used >= MIN_NEIGHBOURS[deg])
+            coefficients, good = chunk.fits[deg]
+            want = ~trusted & ~folded & good & finite & (chunk.used >= MIN_NEIGHBOURS[deg])
             if deg == 3:
                 want &= ~boundary[rows]
             if not want.any():
                 continue
-            g, good = _solve_scaled(matrix[want][:, :k, :k], rhs[want][:, :k])
-            pick = np.flatnonzero(want)[good]
-            gradient[pick] = g[good]
+            g = np.einsum("njr,nr->nj", coefficients[want], h[want])
+            fine = np.all(np.isfinite(g), axis=1)
+            pick = np.flatnonzero(want)[fine]
+            gradient[pick] = g[fine]
             trusted[pick] = True
         done = rows[trusted]
         nrm = axis[done] - gradient[trusted, :1] * u[done] - gradient[trusted, 1:] * v[done]
@@ -297,13 +294,173 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree):
     return normals, ok
 
 
-def _solve_scaled(matrix, rhs):
-    """Gradient terms (n, 2) of the solutions of Jacobi-scaled normal equations, and a mask of
-    those whose condition number trace(M)·trace(M⁻¹) (≥ the 2-norm one, at most k² times it) is
-    at most ``MAX_CONDITION``."""
+def _chunk_rows(indptr):
+    """The vertices that own rings in chunks of similar ring size (≲ ``PAIR_BUDGET`` pairs each)."""
+    sizes = np.diff(indptr)
+    order = np.argsort(sizes, kind="stable")
+    order = order[sizes[order] > 0]
+    start, chunks = 0, []
+    while start < len(order):
+        width = int(sizes[order[start]])
+        stop = start + max(1, PAIR_BUDGET // max(width, 1))
+        width = int(sizes[order[min(stop, len(order)) - 1]])
+        stop = min(len(order), start + max(1, PAIR_BUDGET // width))
+        chunks.append(order[start:stop])
+        start = stop
+    return chunks
+
+
+@dataclass(eq=False)
+class _Stencils:
+    """The fits of one chunk of vertices ``rows`` (n,): their padded rings ``nb`` (n, R) (``valid``
+    marks the real slots), ``used`` (n,) neighbours off the vertex in the fit plane, and per
+    degree (gradient stencils (n, 2, R), m⁻¹ per unit height; a mask of the fits within
+    ``MAX_CONDITION``)."""
+
+    rows: np.ndarray
+    nb: np.ndarray
+    valid: np.ndarray
+    used: np.ndarray
+    fits: dict
+
+    def merged(self, other, mask):
+        """A copy with the rows ``mask`` taken from ``other`` (the same rows, refitted)."""
+        width = other.nb.shape[1]
+        fits = {}
+        for deg, (coefficients, good) in self.fits.items():
+            c, g = coefficients.copy(), good.copy()
+            c[mask] = 0.0
+            c[mask, :, :width] = other.fits[deg][0]
+            g[mask] = other.fits[deg][1]
+            fits[deg] = (c, g)
+        used = self.used.copy()
+        used[mask] = other.used
+        return _Stencils(self.rows, self.nb, self.valid, used, fits)
+
+
+def _ring_stencils(vertices, indptr, ring, rows, axis, degree):
+    """``_Stencils`` of vertices ``rows`` fitted in the frames of their unit ``axis`` (n, 3).
+
+    The weighted least-squares fit of the heights h_r = (p_r − p)·axis over the scaled tangent
+    coordinates solves Jacobi-scaled normal equations M g = Bᵀ W h; its gradient is
+    (M⁻¹ Bᵀ W)[:2] h / scale, whose rows are the stencils.
+    """
+    sizes = np.diff(indptr)
+    width = int(sizes[rows].max()) if len(rows) else 1
+    slot = np.arange(width)
+    valid = slot[None, :] < sizes[rows][:, None]
+    nb = ring[np.where(valid, indptr[rows][:, None] + slot[None, :], 0)]  # (n, R)
+    d = vertices[nb] - vertices[rows][:, None, :]
+    u, v = _tangent_basis(axis)
+    x = np.einsum("nrj,nj->nr", d, u)
+    y = np.einsum("nrj,nj->nr", d, v)
+    r2 = np.where(valid, x * x + y * y, 0.0)
+    used = np.count_nonzero(r2 > 0.0, axis=1)
+    scale = np.sqrt(r2.sum(axis=1) / np.maximum(used, 1))
+    inv = np.divide(1.0, scale, out=np.zeros_like(scale), where=scale > 0)[:, None]
+    x, y = x * inv, y * inv
+    weight = np.exp(-0.5 * (x * x + y * y) / WEIGHT_WIDTH**2) * (r2 > 0.0)
+    basis = _monomials(x, y, 9 if degree == 3 else 5)  # (n, R, terms)
+    weighted = basis * weight[:, :, None]
+    matrix = np.matmul(weighted.transpose(0, 2, 1), basis)
+    fits = {}
+    for deg in (3, 2) if degree == 3 else (2,):
+        k = 9 if deg == 3 else 5
+        rows_of_inverse, good = _gradient_rows(matrix[:, :k, :k])  # (n, 2, k): the first two rows of M⁻¹
+        coefficients = np.matmul(rows_of_inverse, weighted[:, :, :k].transpose(0, 2, 1)) * inv[:, :, None]
+        good &= np.all(np.isfinite(coefficients), axis=(1, 2))
+        fits[deg] = (np.where(good[:, None, None], coefficients, 0.0), good)
+    return _Stencils(rows, nb, valid, used, fits)
+
+
+class _StencilCache:
+    """The ring stencils of one water topology fitted over the water plane, reused while the
+    vertices' xy stay those they were made for (a height-field animation moves only z)."""
+
+    def __init__(self):
+        self.xy = None
+        self.made = None
+
+    def chunks(self, vertices, indptr, ring, degree):
+        xy = vertices[:, :2]
+        if self.made is None or self.made[0] != degree or not np.array_equal(self.xy, xy):
+            up = np.broadcast_to(_UP, (len(vertices), 3))
+            self.made = (degree, [_ring_stencils(vertices, indptr, ring, rows, up[rows], degree)
+                                  for rows in _chunk_rows(indptr)])
+            self.xy = xy.copy()
+        return self.made[1]
+
+
+@dataclass(eq=False)
+class _Topology:
+    """What one water topology (its welded triangles) gives the fits: the widened 2-rings
+    (CSR), the boundary vertices and the ring stencils over the water plane."""
+
+    welded: np.ndarray
+    rings: int
+    degree: int
+    indptr: np.ndarray
+    ring: np.ndarray
+    boundary: np.ndarray
+    stencils: _StencilCache
+
+
+class TopologyCache:
+    """The last few water topologies' rings and fits (an animation keeps its topology): looked up
+    by the welded triangle array itself, compared exactly, so any change of the triangles, of
+    their order or of which vertices weld together makes a new entry."""
+
+    def __init__(self, size=2):
+        self.size = size
+        self.entries = []
+        self.hits = self.misses = 0
+
+    def get(self, welded, count, rings, degree):
+        for entry in self.entries:
+            if (entry.rings == rings and entry.degree == degree and len(entry.boundary) == count
+                    and np.array_equal(entry.welded, welded)):
+                self.entries.remove(entry)
+                self.entries.insert(0, entry)
+                self.hits += 1
+                return entry
+        self.misses += 1
+        entry = _Topology(welded.copy(), rings, degree, *_rings_for_fit(welded, count, rings, degree),
+                          _StencilCache())
+        self.entries.insert(0, entry)
+        del self.entries[self.size:]
+        return entry
+
+    def clear(self):
+        self.entries = []
+
+
+TOPOLOGY_CACHE = TopologyCache()
+
+
+def _rings_for_fit(welded, count, rings, degree):
+    """(indptr, ring, boundary): each vertex's ``rings``-ring, widened (up to twice, one ring
+    each) where it holds too few neighbours for the fit, and the boundary vertices."""
+    indptr, ring = vertex_rings(welded, count, rings)
+    boundary = boundary_vertices(welded, count)
+    # Corners and other small rings reach one ring further (up to two) for enough neighbours.
+    one_ptr, one_dst = _one_ring(welded, count)
+    for _ in range(2):
+        need = np.where(boundary | (degree == 2), MIN_NEIGHBOURS[2], MIN_NEIGHBOURS[3])
+        short = np.flatnonzero((np.diff(indptr) < need + 3) & (np.diff(indptr) > 0))
+        if not len(short):
+            break
+        indptr, ring = _widen_rings(indptr, ring, one_ptr, one_dst, short)
+    return indptr, ring, boundary
+
+
+def _gradient_rows(matrix):
+    """The first two rows (n, 2, k) of M⁻¹ for symmetric positive semi-definite normal equations
+    M (n, k, k), by Jacobi scaling, a relative ridge and Cholesky, and a mask of those whose
+    condition number trace(M)·trace(M⁻¹) of the scaled system (≥ the 2-norm one, at most k²
+    times it) is at most ``MAX_CONDITION``."""
     size = matrix.shape[1]
     diag = np.einsum("nii->ni", matrix)
-    good = np.all(diag > 0.0, axis=1) & np.all(np.isfinite(matrix), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
+    good = np.all(diag > 0.0, axis=1) & np.all(np.isfinite(matrix), axis=(1, 2))
     s = 1.0 / np.sqrt(np.where(good[:, None], diag, 1.0))
     scaled = matrix * s[:, :, None] * s[:, None, :]
     scaled[~good] = np.eye(size)
@@ -312,10 +469,9 @@ def _solve_scaled(matrix, rhs):
     good &= factored
     condition = np.einsum("nii->n", scaled) * np.einsum("nij,nij->n", inverse_factor, inverse_factor)
     good &= condition <= MAX_CONDITION
-    y = np.einsum("nij,nj->ni", inverse_factor, rhs * s)  # M⁻¹r = L⁻ᵀ(L⁻¹r): the first two terms only
-    solution = np.einsum("nji,nj->ni", inverse_factor[:, :, :2], y) * s[:, :2]
-    good &= np.all(np.isfinite(solution), axis=1)
-    return np.where(good[:, None], solution, 0.0), good
+    # (M⁻¹)[:2] = S (L⁻ᵀ L⁻¹)[:2] S with S the Jacobi scaling.
+    rows = np.matmul(inverse_factor[:, :, :2].transpose(0, 2, 1), inverse_factor) * s[:, :2, None] * s[:, None, :]
+    return rows, good
 
 
 def _inverse_cholesky_factor(matrix):
