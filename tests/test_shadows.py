@@ -666,3 +666,39 @@ def test_shadow_cull_skipped_by_the_cost_model_in_the_frame_build():
     assert forced.passes["shadow_cull"]["beams_culled"] > 0
     assert forced.passes["shadow_cull"]["cost_model"].endswith("(forced)")
     assert set(planned.timing) >= {"normals", "visibility", "beams", "hierarchy", "shadow_cull", "unreached"}
+
+
+def test_refracted_reach_box_test_and_cached_bvhs_change_nothing():
+    """``refracted_reach`` casts only the rays that can enter each object's box, against BVHs kept
+    while the objects' corners stay the same: its heights and ids are bit for bit those of every
+    ray cast against a fresh BVH of each object (wavy water, the floor, a wall, a sphere and a box
+    under it, twice: the second time from the cache); fewer rays are cast than vertices × objects.
+    A moved object gets a new BVH (its new hits, not the cached ones)."""
+    w = water()
+    beams = beams_of(w)
+    wall = np.array([[[-0.6, -2, -3.0], [-0.6, 2, -3.0], [-0.6, 2, 0.0]],
+                     [[-0.6, -2, -3.0], [-0.6, 2, 0.0], [-0.6, -2, 0.0]]])
+    floor_tris = np.array([[[-3, -3, -1.5], [3, -3, -1.5], [3, 3, -1.5]],
+                           [[-3, -3, -1.5], [3, 3, -1.5], [-3, 3, -1.5]]])
+    objects = [floor_tris, wall, icosphere(0.12, 3, (-0.2, 0.1, -1.0)),
+               shadows.occluder_triangles([box_mesh((0.1, -0.3, -1.2), (0.4, 0.0, -0.9))])]
+
+    def brute(objs):
+        ids = beams.vertex_ids.ravel()
+        unique, first_at = np.unique(ids, return_index=True)
+        start, direction = beams.top.reshape(-1, 3)[first_at], beams.directions.reshape(-1, 3)[first_at]
+        heights = np.full((len(objs), len(unique)), -np.inf)
+        for k, tri in enumerate(objs):
+            t, hit, _ = TriangleBVH(tri).first_hit(start, direction)
+            heights[k] = np.where(hit >= 0, start[:, 2] + np.where(hit >= 0, t, 0.0) * direction[:, 2], -np.inf)
+        return heights[:, np.searchsorted(unique, ids)].reshape(len(objs), *beams.vertex_ids.shape)
+
+    for objs in (objects, objects, [objects[0], objects[1] + [0.05, 0.0, 0.0], *objects[2:]]):
+        stats = {}
+        reach = shadows.refracted_reach(beams, objs, stats)
+        heights = brute(objs)
+        top = np.max(heights, axis=0)
+        np.testing.assert_array_equal(reach.z_first, top)
+        np.testing.assert_array_equal(reach.first, np.where(np.isfinite(top), np.argmax(heights, axis=0), -1))
+        np.testing.assert_array_equal(reach.z_second, np.sort(heights, axis=0)[-2])
+        assert stats["rays"] < stats["rays_without_box_test"]

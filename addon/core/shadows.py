@@ -177,7 +177,7 @@ def vertex_light_visibility(water_vertices, light, occluders, stats=None, everyw
             direction, t_max = np.broadcast_to(_to_light(light), x.shape), np.inf
         else:
             direction, t_max = np.asarray(light.position, dtype=np.float64) - x, 1.0
-        hit = TriangleBVH(tri).any_hit(x, direction, t_max)
+        hit = cached_bvh(tri).any_hit(x, direction, t_max)
         visibility[candidates[hit]] = 0.0
         info["shadowed"] = int(hit.sum())
     if stats is not None:
@@ -423,6 +423,53 @@ def reach_bias(*points):
     return REACH_BIAS * scale
 
 
+BOX_TEST_PAD = 1e-7  # of the box's size: rays this close outside an object's box are cast too
+
+
+def rays_meeting_box(origins, directions, lo, hi, inverse=None):
+    """(R,) False where the ray o + t·d (t > 0) cannot meet the box [lo, hi] (padded by
+    ``BOX_TEST_PAD`` × its size, more than ``TriangleBVH``'s own padding); True otherwise
+    (non-finite rays included: the BVH refuses them itself). inverse: (3, R) 1/d per axis
+    (``ray_inverse``) when already made, origins then (3, R) too."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    pad = BOX_TEST_PAD * max(float(np.abs(np.concatenate([lo, hi])).max()), float(np.max(hi - lo)), 1e-30)
+    if inverse is None:
+        origins, inverse = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).T), ray_inverse(directions)
+    near = far = None
+    with np.errstate(invalid="ignore", over="ignore"):
+        for k in range(3):
+            t1 = (lo[k] - pad - origins[k]) * inverse[k]
+            t2 = (hi[k] + pad - origins[k]) * inverse[k]
+            low, high = np.minimum(t1, t2), np.maximum(t1, t2)
+            near = low if near is None else np.maximum(near, low, out=near)
+            far = high if far is None else np.minimum(far, high, out=far)
+    return ~(far < np.maximum(near, 0.0))
+
+
+def ray_inverse(directions):
+    """(3, R) 1/d per axis, components below 1e-200 replaced by ±1e-200 (signs kept, finite)."""
+    d = np.asarray(directions, dtype=np.float64)
+    d = np.where(np.abs(d) < 1e-200, np.copysign(1e-200, d), d)
+    return np.ascontiguousarray((1.0 / d).T)
+
+
+_BVHS = []  # (triangles, TriangleBVH) of the last objects cast against, newest first
+BVH_CACHE_SIZE = 32
+
+
+def cached_bvh(triangles):
+    """The ``TriangleBVH`` of ``triangles`` (T, 3, 3), reused while an object keeps the same
+    corners bit for bit (receivers and occluders rarely move during playback or a bake)."""
+    for k, (tri, bvh) in enumerate(_BVHS):
+        if tri.shape == triangles.shape and np.array_equal(tri, triangles):
+            _BVHS.insert(0, _BVHS.pop(k))
+            return bvh
+    bvh = TriangleBVH(triangles)
+    _BVHS.insert(0, (np.array(triangles, dtype=np.float64, copy=True), bvh))
+    del _BVHS[BVH_CACHE_SIZE:]
+    return bvh
+
+
 def refracted_reach(beams, objects, stats=None):
     """``RefractedReach`` of ``beams`` against ``objects`` (a list, one entry per underwater
     object: (T, 3, 3) corners, ``ReceiverMesh`` or ``OccluderMesh``; their index is the object
@@ -433,17 +480,26 @@ def refracted_reach(beams, objects, stats=None):
     start = beams.top.reshape(-1, 3)[first_at]
     direction = beams.directions.reshape(-1, 3)[first_at]
     heights = np.full((max(len(objects), 1), len(unique)), -np.inf)
+    cast, columns, inverse_d = 0, np.ascontiguousarray(start.T), ray_inverse(direction)
     for k, obj in enumerate(objects):  # a handful of objects
         tri = _receiver_corners(obj)
         if len(tri) and len(unique):
-            t, hit, _ = TriangleBVH(tri).first_hit(start, direction)
-            heights[k] = np.where(hit >= 0, start[:, 2] + np.where(hit >= 0, t, 0.0) * direction[:, 2], -np.inf)
+            # Only the rays that can enter the object's box are cast (the same hits: the BVH's root
+            # box is that box, padded by less), against the object's BVH, kept while it does not change.
+            rays = np.flatnonzero(rays_meeting_box(columns, None, tri.reshape(-1, 3).min(axis=0),
+                                                   tri.reshape(-1, 3).max(axis=0), inverse_d))
+            cast += len(rays)
+            if len(rays):
+                t, hit, _ = cached_bvh(tri).first_hit(start[rays], direction[rays])
+                heights[k, rays] = np.where(hit >= 0, start[rays, 2] + np.where(hit >= 0, t, 0.0)
+                                            * direction[rays, 2], -np.inf)
     order = np.argsort(-heights, axis=0, kind="stable")
     top = np.take_along_axis(heights, order[:1], axis=0)[0]
     second = np.take_along_axis(heights, order[1:2], axis=0)[0] if len(heights) > 1 else np.full(len(unique), -np.inf)
     first = np.where(np.isfinite(top), order[0], -1)
     shape = beams.vertex_ids.shape
-    info = {"objects": len(objects), "vertices": len(unique), "rays": len(objects) * len(unique)}
+    info = {"objects": len(objects), "vertices": len(unique), "rays": cast,
+            "rays_without_box_test": len(objects) * len(unique)}
     if stats is not None:
         stats.update(info)
     return RefractedReach(top[inverse].reshape(shape), first[inverse].reshape(shape),
