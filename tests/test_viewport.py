@@ -242,6 +242,40 @@ def test_fast_paths_show_the_full_picture(pool):
         assert abs(fast[:, :, :3].sum() / full[:, :, :3].sum() - 1) < bound
 
 
+
+@pytest.mark.gpu
+def test_uv_textures_are_the_bakes_own_draw_uv(pool):
+    """The preview's UV-space textures come from ``pipeline.draw_uv`` (point samples on the GPU,
+    the candidate box clamped to the hierarchy's depth), not a copy of it: on every covered texel
+    each receiver's texture holds bit for bit what ``draw_uv`` gives for the same state."""
+    import bpy
+
+    viewport = ext("addon.viewport")
+    pipeline = ext("addon.pipeline")
+    preview = ext("addon.gpu_backend.preview")
+    renderer = viewport.PreviewRenderer()
+    try:
+        state = renderer.frame_state(pool, bpy.context.evaluated_depsgraph_get())
+        captured = []
+        original = preview.dilate
+
+        def keep(image, covered, steps):
+            captured.append((image.copy(), covered.copy()))
+            return original(image, covered, steps)
+
+        preview.dilate = keep
+        try:
+            preview.UVCaustics(state, 64, "vector")
+        finally:
+            preview.dilate = original
+        assert len(captured) == len(state.receivers)
+        for index, (image, covered) in enumerate(captured):
+            baked = pipeline.draw_uv(state, index, 64, 1, "vector", "gpu", "points").image
+            assert covered.any()
+            np.testing.assert_array_equal(image[covered], baked[covered])
+    finally:
+        renderer.free()
+
 @pytest.mark.gpu
 def test_viewport_handler_adds_its_light_to_the_viewport_and_sharpens_at_rest(flat, monkeypatch):
     """The draw handler, run on a stand-in for a viewport's context with an offscreen buffer bound as

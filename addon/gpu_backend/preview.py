@@ -15,9 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.candidates import float32_pad, points_box
-from ..core.cpu_irradiance import resolve_irradiance
-from ..core.uv_raster import average_subsamples
 from . import resources, shaders
 from .frame_gpu import frame_gpu
 
@@ -36,12 +33,15 @@ class ScreenCaustics:
 
 class UVCaustics:
     """Each receiver's caustic irradiance in its UV space at ``resolution``² texels (one texture
-    per receiver, RGB = E in W/m²), evaluated on the GPU for one frame state: the UV-space
-    G-buffer of every receiver, then one gather over the beams the state's hierarchy keeps for
-    their boxes (with the state's underwater shadows, one dispatch per receiver). ``timing``:
-    seconds for the UV raster, the gather and the upload."""
+    per receiver, RGB = E in W/m²), evaluated on the GPU for one frame state by the bake's own
+    path, ``pipeline.draw_uv`` (point samples at the texel centres: the UV-space G-buffer, then
+    the gather over the beams the state's hierarchy keeps for the samples' box, clamped to the
+    hierarchy's depth, with the state's underwater shadows); UV-island borders dilated by
+    ``DILATE_STEPS`` texels (coverage from the same UV G-buffer). ``timing``: seconds for the
+    coverage raster, the evaluation (``draw_uv``) and the upload."""
 
     def __init__(self, state, resolution, mode="vector"):
+        from .. import pipeline
         from . import shared
 
         self.state = state
@@ -49,41 +49,23 @@ class UVCaustics:
         self.mode = mode
         started = time.perf_counter()
         gpu_data = frame_gpu(state)
-        samples = [shared("uv_gbuffer").samples(gpu_data.receiver_batch(i), self.resolution, self.resolution)
-                   for i in range(len(state.receivers))]
+        coverage = []
+        for i in range(len(state.receivers)):
+            covered = np.zeros(self.resolution ** 2, dtype=bool)
+            covered[shared("uv_gbuffer").samples(gpu_data.receiver_batch(i), self.resolution,
+                                                 self.resolution).texel] = True
+            coverage.append(covered.reshape(self.resolution, self.resolution))
         rastered = time.perf_counter()
-        values = self._irradiance(state, samples, mode)
+        images = [pipeline.draw_uv(state, i, self.resolution, 1, mode, "gpu", "points").image
+                  for i in range(len(state.receivers))]
         gathered = time.perf_counter()
         self.textures = []
-        offsets = np.cumsum([0] + [len(s.texel) for s in samples])
-        for k, sample in enumerate(samples):
-            image = average_subsamples(sample.texel, values[offsets[k]:offsets[k + 1]], self.resolution, 1)
-            covered = np.zeros(self.resolution ** 2, dtype=bool)
-            covered[sample.texel] = True
-            image = dilate(image.reshape(self.resolution, self.resolution, 3),
-                           covered.reshape(self.resolution, self.resolution), DILATE_STEPS)
+        for image, covered in zip(images, coverage):
+            image = dilate(image, covered, DILATE_STEPS)
             rgba = np.concatenate([image, np.ones(image.shape[:2] + (1,))], axis=2)
             self.textures.append(resources.texture(rgba))
         self.timing = {"UV raster": rastered - started, "UV gather": gathered - rastered,
                        "UV upload": time.perf_counter() - gathered}
-
-    @staticmethod
-    def _irradiance(state, samples, mode):
-        from . import shared
-
-        positions = np.concatenate([s.positions for s in samples]) if samples else np.zeros((0, 3))
-        normals = np.concatenate([s.normals for s in samples]) if samples else np.zeros((0, 3))
-        if not len(positions) or not len(state.beams):
-            return np.zeros((len(positions), 3))
-        pad = float32_pad(state.beams, positions)
-        boxes = np.stack([points_box(s.positions) for s in samples if len(s.texel)])
-        boxes += np.array([[-1.0], [1.0]]) * pad
-        rows = np.sort(state.cull((), boxes=boxes).rows)
-        receiver = None
-        if state.reach is not None:  # underwater shadows: each sample's receiver (a dispatch per receiver)
-            receiver = np.repeat(np.arange(len(samples)), [len(s.texel) for s in samples])
-        vectors, density = shared("gather").light_sums(state, positions, rows, receiver)
-        return resolve_irradiance(state.beams, vectors, density, normals, mode)
 
 
 def dilate(image, covered, steps):
