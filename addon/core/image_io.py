@@ -17,6 +17,11 @@ _EXR_HALF = 1
 _EXR_FLOAT = 2
 _EXR_ZIP = 3  # zlib, 16 scanlines per block
 _ZIP_LINES = 16
+# zlib levels (lossless at any level: the pixels read back are the same, only the file size
+# differs). Measured on a 512² caustic bake (docs/performance.md): EXR blocks level 6 → 1 is
+# 1.3× faster for +0.7% size; the 8-bit preview PNG level 6 → 3 is 3.5× faster for +7% size.
+EXR_ZIP_LEVEL = 1
+PNG_ZIP_LEVEL = 3
 TEMP_PREFIX = ".tmp-"  # files being written; renamed into place when whole
 HALF_MAX = float(np.finfo(np.float16).max)  # 65504, the largest finite half float
 _umask = None  # the process umask, read on the first write (reading it means setting it)
@@ -64,7 +69,7 @@ def write_exr(path, rgb, half=False):
                 lines = np.clip(lines, -HALF_MAX, HALF_MAX)
             planar = lines[:, :, ::-1].transpose(0, 2, 1)  # per line: all B, then all G, then all R
             raw = np.ascontiguousarray(planar, dtype=sample).tobytes()
-            packed = zlib.compress(_exr_predict(raw), 6)
+            packed = zlib.compress(_exr_predict(raw), EXR_ZIP_LEVEL)
             data = packed if len(packed) < len(raw) else raw
             offsets.append(offset)
             handle.write(struct.pack("<ii", y, len(data)) + data)
@@ -121,7 +126,7 @@ def _write_png_rgb(path, rgb, depth, band_rows=256):
     def chunk(kind, payload):
         return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
 
-    compressor = zlib.compressobj(6)
+    compressor = zlib.compressobj(PNG_ZIP_LEVEL)
     parts = []
     for stop in range(height, 0, -band_rows):  # top row first
         band = rgb[max(stop - band_rows, 0):stop][::-1]
