@@ -484,3 +484,43 @@ def test_pad_and_input_checks(pool):
     fresh = BeamHierarchy.for_beams(beams)
     with pytest.raises(RuntimeError):
         fresh.cull_and_clamp(planes, boxes)
+
+
+def test_deferred_levels_and_the_cull_planner_change_no_result():
+    """``update(levels=False)`` defers the parent beams to the first query that needs them, and
+    ``FrameState.cull``'s cost model (``frame_state.CullPlanner``) picks flat or hierarchical per
+    query: one box query on a 200² mesh goes flat and builds no level; a query with seven boxes, a
+    frustum, or any query once the levels exist goes hierarchical. Every choice returns the same
+    beams and bit-identical spans as the eager hierarchical query."""
+    from addon.core.frame_state import SPAN_PAD, FrameState
+
+    vertices, triangles = pool_mesh(200)
+    beams = pool_beams(vertices, triangles)
+    boxes = demo_boxes()
+    z_bottom = float(boxes[:, 0, 2].min()) - 2 * SPAN_PAD
+    eager = BeamHierarchy.build(vertices, triangles).update(beams, z_bottom)
+    planes = paper_views(eager, boxes)[1][1]  # the 50% view's frustum
+
+    def same(result, reference):
+        a, b = np.argsort(result.rows), np.argsort(reference.rows)
+        np.testing.assert_array_equal(result.rows[a], reference.rows[b])
+        np.testing.assert_array_equal(result.z_lo[a], reference.z_lo[b])
+        np.testing.assert_array_equal(result.z_hi[a], reference.z_hi[b])
+
+    lazy = BeamHierarchy.build(vertices, triangles).update(beams, z_bottom, levels=False)
+    state = FrameState(0, None, beams, lazy, boxes, z_bottom)
+    one = boxes[:1]
+    same(state.cull((), boxes=one), eager.cull_and_clamp((), one, pad=SPAN_PAD))
+    assert not lazy.levels_built and state.passes["hierarchy"]["queries"] == {"flat": 1, "hierarchical": 0}
+    same(state.cull((), boxes=boxes), eager.cull_and_clamp((), boxes, pad=SPAN_PAD))  # seven boxes: worth the levels
+    assert lazy.levels_built and state.passes["hierarchy"]["queries"] == {"flat": 1, "hierarchical": 1}
+    same(state.cull((), boxes=one), eager.cull_and_clamp((), one, pad=SPAN_PAD))
+    assert state.passes["hierarchy"]["queries"]["hierarchical"] == 2
+    fresh = BeamHierarchy.build(vertices, triangles).update(beams, z_bottom, levels=False)
+    framed = FrameState(0, None, beams, fresh, boxes, z_bottom)
+    same(framed.cull(planes), eager.cull_and_clamp(planes, boxes, pad=SPAN_PAD))
+    assert fresh.levels_built and framed.passes["hierarchy"]["last"] == "a frustum: hierarchical"
+    for hierarchical in (True, False):
+        again = BeamHierarchy.build(vertices, triangles).update(beams, z_bottom, levels=False)
+        same(again.cull_and_clamp(planes, boxes, hierarchical=hierarchical, pad=SPAN_PAD),
+             eager.cull_and_clamp(planes, boxes, pad=SPAN_PAD))

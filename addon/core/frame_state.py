@@ -62,6 +62,7 @@ class FrameState:
     passes: dict = field(default_factory=dict)
     mesh: object = None
     timing: dict = field(default_factory=dict)
+    planner: object = field(default=None, repr=False, compare=False)
     gpu: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -89,11 +90,62 @@ class FrameState:
         """A state holding only ``beams`` (no receivers, no hierarchy), e.g. for the gather alone."""
         return cls(0, _ArraysScene([]), beams, None, np.zeros((0, 2, 3)), 0.0)
 
-    def cull(self, planes, hierarchical=True, boxes=None):
+    def cull(self, planes, hierarchical=None, boxes=None):
         """``CullResult`` of the beams that reach the receivers (or ``boxes``) inside the frustum
-        ``planes`` (K, 4) (K = 0: no frustum), with the spans they are drawn over."""
+        ``planes`` (K, 4) (K = 0: no frustum), with the spans they are drawn over.
+
+        hierarchical: True / False to choose; None (default): ``CullPlanner``'s cost model (the
+        same beams and spans either way)."""
         boxes = self.receiver_boxes if boxes is None else boxes
+        if hierarchical is None:
+            if self.planner is None:
+                self.planner = CullPlanner()
+            hierarchical = self.planner.choose(self.hierarchy, len(self.beams), planes, boxes)
+            self.passes["hierarchy"] = self.planner.record()
         return self.hierarchy.cull_and_clamp(planes, boxes, hierarchical=hierarchical, pad=SPAN_PAD)
+
+
+# The hierarchy's cost model (µs; measured on the machine of docs/performance.md, 200² water):
+# building a frame's parent beams (the levels) costs LEVELS_US_PER_BEAM a beam; a flat query
+# tests every beam against every box (FLAT_US_PER_BEAM_BOX); a hierarchical one costs about
+# HIERARCHICAL_SHARE of that (whole nodes decided at once; much less for small boxes and frusta).
+LEVELS_US_PER_BEAM = 0.43
+FLAT_US_PER_BEAM_BOX = 0.17
+HIERARCHICAL_SHARE = 0.5
+
+
+class CullPlanner:
+    """Flat or hierarchical culling for each query of one frame (ski rental): a query with a
+    frustum, or once the levels exist, goes through the hierarchy; a box-only query goes flat
+    while the flat queries' predicted cost so far, this one included, stays below the levels'
+    cost plus the hierarchical queries' (so a frame with a few box queries, e.g. a bake of one
+    receiver, never builds the levels, and one with many pays at most about twice the best)."""
+
+    def __init__(self):
+        self.flat_us = 0.0
+        self.counts = {"flat": 0, "hierarchical": 0}
+        self.why = ""
+
+    def choose(self, hierarchy, beams, planes, boxes):
+        boxes = len(np.asarray(boxes).reshape(-1, 2, 3))
+        flat = FLAT_US_PER_BEAM_BOX * beams * boxes
+        levels = 0.0 if hierarchy.levels_built else LEVELS_US_PER_BEAM * beams
+        if len(planes):
+            use, self.why = True, "a frustum: hierarchical"
+        elif hierarchy.levels_built:
+            use, self.why = True, "the levels are built: hierarchical"
+        else:
+            use = self.flat_us + flat > levels + HIERARCHICAL_SHARE * flat
+            self.why = (f"box queries: flat {1e-3 * (self.flat_us + flat):.1f} ms so far "
+                        f"{'>' if use else '≤'} levels {1e-3 * levels:.1f} ms + hierarchical "
+                        f"{1e-3 * HIERARCHICAL_SHARE * flat:.1f} ms")
+        if not use:
+            self.flat_us += flat
+        self.counts["hierarchical" if use else "flat"] += 1
+        return use
+
+    def record(self):
+        return {"queries": dict(self.counts), "last": self.why}
 
 
 @dataclass
@@ -202,7 +254,7 @@ def build_frame_state(data, options, frame, previous=None):
     hierarchy = _reusable_hierarchy(previous, mesh)
     if hierarchy is None:
         hierarchy = BeamHierarchy.build(mesh.vertices, mesh.triangles)
-    hierarchy.update(beams, z_bottom)
+    hierarchy.update(beams, z_bottom, levels=False)  # the parent beams when a query needs them
     clock.lap("hierarchy")
     if visibility is not None and options.shadow_tolerance < 1.0 and len(beams):
         decision = shadow_cull_decision(beams, visibility, len(mesh.triangles), "shadow_cull" in options.force)
@@ -211,15 +263,18 @@ def build_frame_state(data, options, frame, previous=None):
             passes["shadow_cull"] = {**cut.stats, "cost_model": decision["why"]}
             if len(cut.culled):
                 beams = beams.subset(cut.rows)
-                hierarchy.update(beams, z_bottom)
+                hierarchy.update(beams, z_bottom, levels=False)
         else:
             passes["shadow_cull"] = "skipped: " + decision["why"]
         clock.lap("shadow_cull")
     elif options.shadows:
         passes["shadow_cull"] = "skipped: " + ("S_min = 1 culls nothing" if visibility is not None
                                                else "no occluder shadows the water")
+    planner = CullPlanner()
     if len(beams) and len(boxes):
-        beams, passes["unreached"] = _drop_unreached(beams, hierarchy, boxes, z_bottom, "unreached" in options.force)
+        beams, passes["unreached"] = _drop_unreached(beams, hierarchy, boxes, z_bottom, "unreached" in options.force,
+                                                     planner)
+        passes["hierarchy"] = planner.record()
         clock.lap("unreached")
     reach = None
     if options.shadows:
@@ -234,7 +289,7 @@ def build_frame_state(data, options, frame, previous=None):
             passes["underwater_shadows"] = "skipped: no underwater object lies between the water and another"
         clock.lap("underwater")
     return FrameState(frame, data, beams, hierarchy, boxes, z_bottom, warnings=list(data.warnings), reach=reach,
-                      passes=passes, mesh=mesh, timing=clock.timing)
+                      passes=passes, mesh=mesh, timing=clock.timing, planner=planner)
 
 
 # The cost model of shadow culling (µs; measured on the 2-core machine of docs/performance.md with
@@ -270,16 +325,18 @@ def shadow_cull_decision(beams, visibility, triangles, forced=False, downstream_
             "predicted_saving_ms": round(saving, 3)}
 
 
-def _drop_unreached(beams, hierarchy, boxes, z_bottom, forced):
+def _drop_unreached(beams, hierarchy, boxes, z_bottom, forced, planner=None):
     """Beams whose parent beams reach no receiver's box lit nothing any receiver shows: dropped
     (and the hierarchy updated for the rest) unless ``forced``. Returns (beams, what happened)."""
-    rows = np.sort(hierarchy.cull_and_clamp((), boxes, pad=SPAN_PAD).rows)
+    hierarchical = True if planner is None else planner.choose(hierarchy, len(beams), (), boxes)
+    rows = np.sort(hierarchy.cull_and_clamp((), boxes, hierarchical=hierarchical, pad=SPAN_PAD).rows)
     if forced:
         return beams, f"forced: {len(beams) - len(rows)} beams that reach no receiver kept"
     if len(rows) == len(beams):
         return beams, "every beam reaches a receiver"
-    hierarchy.update(beams.subset(rows), z_bottom)
-    return beams.subset(rows), {"dropped": len(beams) - len(rows), "kept": len(rows)}
+    kept = beams.subset(rows)
+    hierarchy.update(kept, z_bottom, levels=False)
+    return kept, {"dropped": len(beams) - len(rows), "kept": len(rows)}
 
 
 def _refined(mesh, options, light, ior, boxes):

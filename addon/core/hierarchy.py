@@ -150,6 +150,7 @@ class BeamHierarchy:
         self.leaf_count = self.buckets[0] * self.buckets[1] * 4 ** self.depth
         self.timing = {}
         self._state = None
+        self._pending = None  # beam vertex ids whose parent beams ``update`` deferred
         self._sort_cache = None
 
     # ------------------------------------------------------------------ preprocess
@@ -210,22 +211,41 @@ class BeamHierarchy:
         return len(vertices) == self.vertex_count and len(triangles) == self.triangle_count
 
     # ------------------------------------------------------------------ per frame
-    def update(self, beams, z_bottom):
+    def update(self, beams, z_bottom, levels=True):
         """Bounding points of every beam and parent beams of every node for this frame.
 
         beams: a ``BeamSet`` of this mesh (any subset of its triangles, ``vertex_ids`` as
-        built); z_bottom: the deepest height a receiver needs (m, water space). Returns self.
+        built); z_bottom: the deepest height a receiver needs (m, water space). levels: build
+        the parent beams now; False: on the first query that needs them (hierarchical culling,
+        a frustum, ``node_bounds`` …), so a frame whose queries are all flat never builds them
+        (the results are the same either way). Returns self.
         """
         started = time.perf_counter()
         state = _BoundsState(beams, float(z_bottom), self._state)
         beams_done = time.perf_counter()
         if state.count and int(beams.vertex_ids.max()) >= self.vertex_count:
             raise ValueError("beam vertex ids exceed the mesh this hierarchy was built for")
-        if state.count:
-            self._build_levels(state, np.asarray(beams.vertex_ids))
         self._state = state
-        self.timing = {"beams": beams_done - started, "nodes": time.perf_counter() - beams_done}
+        self._pending = np.asarray(beams.vertex_ids) if state.count else None
+        self.timing = {"beams": beams_done - started, "nodes": 0.0}
+        if levels:
+            self._levels()
         return self
+
+    @property
+    def levels_built(self):
+        """True when this frame's parent beams exist (``update(levels=False)`` defers them)."""
+        return self._state is not None and self._pending is None
+
+    def _levels(self):
+        """This frame's parent beams, built now if ``update`` deferred them; returns the state."""
+        pending = self._pending
+        if pending is not None:
+            started = time.perf_counter()
+            self._build_levels(self._state, pending)
+            self._pending = None
+            self.timing["nodes"] = self.timing.get("nodes", 0.0) + time.perf_counter() - started
+        return self._state
 
     def _build_levels(self, state, vertex_ids):
         ids = vertex_ids
@@ -281,18 +301,18 @@ class BeamHierarchy:
     def node_of_beams(self, level=None):
         """(M,) the node of every beam on ``level`` (default: its leaf)."""
         level = self.depth if level is None else level
-        return self._state.leaf.astype(np.int64) >> (2 * (self.depth - level))
+        return self._levels().leaf.astype(np.int64) >> (2 * (self.depth - level))
 
     def node_bounds(self, level):
         """(bounds (n, 10), beam counts (n,)) of the nodes on ``level`` (columns TLX …)."""
-        bounds, counts, _ = self._state.levels[level]
+        bounds, counts, _ = self._levels().levels[level]
         return bounds, counts
 
     def parent_hulls(self, level):
         """(n, 8, 3) corners of the parent beams on ``level``: the top rectangle at Z, then the
         bottom rectangle at z_bottom (empty nodes hold infinities)."""
-        f = self._state
-        b = self._state.levels[level][0]
+        f = self._levels()
+        b = f.levels[level][0]
         corners = []
         for (lx, hx, ly, hy), z in (((TLX, THX, TLY, THY), f.z_top), ((BLX, BHX, BLY, BHY), f.z_bottom)):
             for x, y in ((lx, ly), (hx, ly), (hx, hy), (lx, hy)):
@@ -329,6 +349,8 @@ class BeamHierarchy:
             boxes[:, 0] -= pad
             boxes[:, 1] += pad
             boxes[:, 0, 2] = np.maximum(boxes[:, 0, 2], f.z_bottom)
+        if hierarchical or len(planes):  # the node bounds (and the scene's scale the margins use)
+            f = self._levels()
         stats = {"mode": "hierarchical" if hierarchical else "flat", "beams": f.count,
                  "beam_plane_tests": 0, "beam_box_tests": 0}
         if f.count == 0 or len(boxes) == 0 or f.z_top <= f.z_bottom:
