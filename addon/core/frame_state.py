@@ -161,7 +161,9 @@ class FrameOptions:
     mesh has them, else Blender's), ``cubic`` (the fit of ``core.normals``), ``auto`` (split
     where present, else cubic); refine: K ≥ 1 sub-beams a side; refine_adaptive: refine only
     where beams converge within the receivers' heights (K = 3 unless given); shadows: cast
-    shadows; shadow_tolerance: S_min (1: no shadow culling).
+    shadows; shadow_tolerance: S_min (1: no shadow culling); energy_cull: drop the dimmest beams
+    holding together at most this fraction of the frame's flux (0: none; the light it takes is
+    recorded in ``passes['energy_cull']`` and bounds the images' rel-L1 against keeping them).
     """
 
     normals: str = "auto"
@@ -170,13 +172,14 @@ class FrameOptions:
     shadows: bool = True
     shadow_tolerance: float = shadow_casting.S_MIN
     force: frozenset = frozenset()  # stages of ``core.plan.FORCEABLE`` run even where they change nothing
+    energy_cull: float = 0.0
 
     @classmethod
     def from_settings(cls, settings):
         return cls(getattr(settings, "normals", "auto"), int(getattr(settings, "refine", 1)),
                    bool(getattr(settings, "refine_adaptive", False)), bool(getattr(settings, "shadows", True)),
                    float(getattr(settings, "shadow_tolerance", shadow_casting.S_MIN)),
-                   frozenset(getattr(settings, "force", ())))
+                   frozenset(getattr(settings, "force", ())), float(getattr(settings, "energy_cull", 0.0)))
 
 
 @dataclass
@@ -250,6 +253,8 @@ def build_frame_state(data, options, frame, previous=None):
             passes["light_visibility"] = stats
         clock.lap("visibility")
     beams = build_beams(mesh.vertices, mesh.triangles, mesh.normals, light, data.ior, light_weights=visibility)
+    if options.energy_cull > 0.0 and len(beams):
+        beams, passes["energy_cull"] = energy_culled(beams, options.energy_cull)
     clock.lap("beams")
     hierarchy = _reusable_hierarchy(previous, mesh)
     if hierarchy is None:
@@ -323,6 +328,22 @@ def shadow_cull_decision(beams, visibility, triangles, forced=False, downstream_
            f"{'>' if saving > cost else '≤'} predicted cost {cost:.1f} ms" + (" (forced)" if forced else ""))
     return {"run": run, "why": why, "partly_lit": partly, "predicted_cost_ms": round(cost, 3),
             "predicted_saving_ms": round(saving, 3)}
+
+
+def energy_culled(beams, fraction):
+    """``beams`` without the dimmest ones that hold together at most ``fraction`` of their total
+    flux (ties broken by row), and what was dropped: the count and the flux (W per unit colour;
+    the light every receiver loses is at most this, so an image's rel-L1 against keeping them is
+    at most ``flux_dropped`` over the flux that lands on it)."""
+    power = np.asarray(beams.power, dtype=np.float64)
+    order = np.argsort(power, kind="stable")
+    dropped = int(np.searchsorted(np.cumsum(power[order]), fraction * power.sum(), side="right"))
+    keep = np.ones(len(power), dtype=bool)
+    keep[order[:dropped]] = False
+    lost = float(power[order[:dropped]].sum())
+    return beams.subset(np.flatnonzero(keep)), {
+        "fraction": fraction, "beams_dropped": dropped, "beams_kept": len(power) - dropped, "flux_dropped": lost,
+        "flux_dropped_fraction": lost / max(float(power.sum()), 1e-300)}
 
 
 def _drop_unreached(beams, hierarchy, boxes, z_bottom, forced, planner=None):

@@ -254,6 +254,7 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencil
     u, v = _tangent_basis(axis)
     columns = [np.ascontiguousarray(vertices[:, 2])] + [np.ascontiguousarray(base[:, k]) for k in range(3)]
     columns = [None, None] + columns
+    level = bool(np.all(base[:, 2] > np.cos(0.5 * FOLD_ANGLE - np.radians(0.1))))  # a gentle height field
     for chunk in chunks:
         rows = chunk.rows
         tilted = ~up[rows]
@@ -268,9 +269,12 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencil
                 np.einsum("nrj,nj->nr", base[nb], axis[rows]) <= 0.0)
         else:  # every axis is +z: the same values from the z column alone (d·ẑ is d_z exactly)
             h = columns[2][nb] - columns[2][rows][:, None]
-            own = base[rows]
-            fold = ((columns[3][nb] * own[:, :1] + columns[4][nb] * own[:, 1:2] + columns[5][nb] * own[:, 2:])
-                    < np.cos(FOLD_ANGLE)) | (columns[5][nb] <= 0.0)
+            if level:  # no two normals within 0.5·FOLD_ANGLE − 0.1° of +z are FOLD_ANGLE apart
+                fold = np.zeros(nb.shape, dtype=bool)
+            else:
+                own = base[rows]
+                fold = ((columns[3][nb] * own[:, :1] + columns[4][nb] * own[:, 1:2] + columns[5][nb] * own[:, 2:])
+                        < np.cos(FOLD_ANGLE)) | (columns[5][nb] <= 0.0)
         folded = np.any(fold & valid, axis=1)
         finite = np.all(np.isfinite(h), axis=1)
         gradient = np.zeros((len(rows), 2))
