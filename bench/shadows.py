@@ -66,7 +66,7 @@ def shadowed_view(every, shadowed, boardless, width, height):
 def pass_times(data, options, repeats):
     """Seconds of the frame build and of its shadow passes alone, on one frame's ``SceneData``."""
     from addon.core import shadows
-    from addon.core.frame_state import build_frame_state
+    from addon.core.frame_state import build_frame_state, shadow_cull_decision
 
     build, state = best_of(repeats, lambda: build_frame_state(data, options, 1))
     casters = list(data.occluders) + list(data.receivers)
@@ -76,7 +76,8 @@ def pass_times(data, options, repeats):
                                                              options.shadow_tolerance, water=state.mesh))
     objects = list(data.receivers) + list(data.occluders)
     reach_s, _ = best_of(repeats, lambda: shadows.refracted_reach(state.beams, objects))
-    return state, {"build": build, "light": light_s, "cull": cull_s, "reach": reach_s}
+    decide_s, _ = best_of(repeats, lambda: shadow_cull_decision(state.beams, visibility, len(state.mesh.triangles)))
+    return state, {"build": build, "light": light_s, "cull": cull_s, "reach": reach_s, "decide": decide_s}
 
 
 def draw_seconds(states, view, repeats):
@@ -145,6 +146,13 @@ def bench_shadows(grids=(120, 160, 200), width=1024, height=768, repeats=5, out=
         rows.append((grid, states, times, bare, view, shadow_report(passes), shadow_report(bare["cull"][0].passes)))
     for grid, _, _, _, _, report, bare_report in rows:
         out(f"  {grid}²  {report}\n        board removed: {bare_report}")
+    out("Shadow culling's cost model (frame_state.shadow_cull_decision): what S_min = 0.65 adds to S_min = 1 where it")
+    out("predicts culling does not pay (the beams are then those of S_min = 1, bit for bit)")
+    for grid, _, times, _, _, _, _ in rows:
+        t = times["cull"]
+        out(f"  {grid}²  decision {t['decide'] * 1e3:.2f} ms = {100 * t['decide'] / times['nocull']['build']:.2f}% "
+            f"of the S_min = 1 build ({times['nocull']['build'] * 1e3:.1f} ms); culling itself "
+            f"{t['cull'] * 1e3:.1f} ms")
     if not ok:
         out("GPU frames skipped: " + renderer)
         return

@@ -325,7 +325,7 @@ def test_no_occluder_is_bit_identical_to_shadows_off():
     ``blocked_below`` of −inf everywhere gives bit for bit the result without it."""
     on, off = frame([], n=120), frame([], n=120, shadows=False)
     assert on.reach is None
-    assert set(off.passes) == {"normals", "unreached"}  # shadows off: no shadow pass recorded at all
+    assert set(off.passes) == {"normals", "unreached", "hierarchy"}  # shadows off: no shadow pass recorded
     for key in ("light_visibility", "shadow_cull", "underwater_shadows"):
         assert on.passes[key].startswith("skipped"), (key, on.passes[key])
     for name in ("top", "directions", "power", "vertex_ids"):
