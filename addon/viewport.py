@@ -145,6 +145,7 @@ class PreviewRenderer:
         self._state_key = None
         self._serial = 0  # counts frame states (keys of per-view images)
         self._occluders = None
+        self._occluder_batch = None  # (corners, batch) of the last occluders drawn
         self._uv = None
         self._views = OrderedDict()
 
@@ -329,11 +330,14 @@ class PreviewRenderer:
 
     def _receiver_image(self, state, entry, wview, caustics, visible, options, ambient, timing, timed):
         from .gpu_backend.frame_gpu import frame_gpu
-        from .gpu_backend.preview import UVCaustics, occluder_batch
+        from .gpu_backend.preview import UVCaustics, occluder_batch, occluder_corners
 
         clock = time.perf_counter()
-        if self._occluders is None:
-            self._occluders = (occluder_batch(state.scene.occluders),)
+        if self._occluders is None:  # a new frame state: its occluders' batch, kept while they do not move
+            corners = occluder_corners(state.scene.occluders)
+            if self._occluder_batch is None or not np.array_equal(self._occluder_batch[0], corners):
+                self._occluder_batch = (corners, occluder_batch(state.scene.occluders))
+            self._occluders = (self._occluder_batch[1],)
         gpu_data = frame_gpu(state)
         uv = isinstance(caustics, UVCaustics)
         receivers = [(gpu_data.receiver_batch(i), caustics.textures[i] if uv else None) for i in visible]
@@ -349,6 +353,7 @@ class PreviewRenderer:
         for entry in self._views.values():
             entry.image_pass.free()
         self._views.clear()
+        self._occluder_batch = None
         self._set_state(None)
         self._state_key = None
 

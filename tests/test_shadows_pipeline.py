@@ -465,7 +465,10 @@ def test_gpu_twins_equal_the_cpu_kernels(gpu_scene):
 
     uv = UVCaustics(state, 48)
     samples = [gpu_backend.shared("uv_gbuffer").samples(frame_gpu_batch(state, k), 48, 48) for k in range(2)]
-    values = UVCaustics._irradiance(state, samples, "vector")
+    from addon.pipeline import draw_uv  # what the UV textures hold (the preview calls the bake's path)
+
+    values = np.concatenate([draw_uv(state, k, 48, 1, "vector", "gpu", "points").image.reshape(-1, 3)[s.texel]
+                             for k, s in enumerate(samples)])
     cpu = np.concatenate([_cpu_light(state, s.positions, s.normals, k) for k, s in enumerate(samples)])
     assert rel_l1(values, cpu) <= 1e-4 and len(uv.textures) == 2
 

@@ -86,13 +86,18 @@ def dilate(image, covered, steps):
     return image
 
 
+def occluder_corners(occluders):
+    """(n, 3) float32 corners of every triangle of ``core.scene_data.OccluderMesh`` list (water space)."""
+    corners = [o.vertices[o.triangles].reshape(-1, 3) for o in occluders if len(o.triangles)]
+    return np.concatenate(corners).astype(np.float32) if corners else np.zeros((0, 3), np.float32)
+
+
 def occluder_batch(occluders):
     """One triangle batch of ``core.scene_data.OccluderMesh`` list (water space), with the
     receivers' attribute layout (uv and albedo zero, rid −1: drawn into depth only); None when empty."""
-    corners = [o.vertices[o.triangles].reshape(-1, 3) for o in occluders if len(o.triangles)]
-    if not corners:
+    pos = occluder_corners(occluders)
+    if not len(pos):
         return None
-    pos = np.concatenate(corners).astype(np.float32)
     zeros2, zeros3 = np.zeros((len(pos), 2), np.float32), np.zeros((len(pos), 3), np.float32)
     return resources.batch((("pos", 3, pos), ("nrm", 3, zeros3), ("uv", 2, zeros2), ("albedo", 3, zeros3),
                             ("rid", 1, np.full(len(pos), -1.0, np.float32))), len(pos))
