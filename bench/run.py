@@ -19,6 +19,8 @@ accuracy  error against time per frame for UV bakes on the issue's two wave scen
           setting, and the Pareto front (bench/accuracy_scenes.py)
 farm      a 100-frame bake serial, with --workers 2 and on Dask (bench/farm.py)
 planner   what the per-frame plan saves on scenes that need less (bench/planner.py)
+framecost the default bake frame of issue 21's wave scene stage by stage, against a baseline tree
+          (bench/frame_costs.py: --baseline DIR, --frames N, --repeats R, --grid G)
 """
 
 import argparse
@@ -246,7 +248,8 @@ def bench_frames(sizes=(120, 160, 200, 500, 1000), width=1024, height=768):
                   f"{rel_l1(hier[0].image, flat[0].image):>8.1e} {rel_l1(hier[0].image, runs['none'][0].image):>8.1e}")
 
 
-PARTS = ("bake", "gpu", "redraw", "preview", "frames", "culling", "shadows", "accuracy", "farm", "planner")
+PARTS = ("bake", "gpu", "redraw", "preview", "frames", "culling", "shadows", "accuracy", "farm", "planner",
+         "framecost")
 
 
 def main(argv):
@@ -293,6 +296,10 @@ def main(argv):
         import planner
 
         planner.main(rest)
+    if "framecost" in wanted:
+        import frame_costs
+
+        frame_costs.main(rest)
 
 
 if __name__ == "__main__":
