@@ -702,3 +702,12 @@ def test_refracted_reach_box_test_and_cached_bvhs_change_nothing():
         np.testing.assert_array_equal(reach.first, np.where(np.isfinite(top), np.argmax(heights, axis=0), -1))
         np.testing.assert_array_equal(reach.z_second, np.sort(heights, axis=0)[-2])
         assert stats["rays"] < stats["rays_without_box_test"]
+
+
+def test_unique_ids_by_counting_is_numpys_unique():
+    """``shadows._unique_ids`` (counting, no sort) returns what ``np.unique(ids, return_index=True,
+    return_inverse=True)`` does, on empty, single, repeated and sparse ids."""
+    rng = np.random.default_rng(7)
+    for ids in (np.zeros(0, np.int64), np.array([5]), rng.integers(0, 50, 1000), rng.integers(0, 10**6, 3000)):
+        for mine, numpys in zip(shadows._unique_ids(ids), np.unique(ids, return_index=True, return_inverse=True)):
+            np.testing.assert_array_equal(mine, numpys)

@@ -470,13 +470,27 @@ def cached_bvh(triangles):
     return bvh
 
 
+def _unique_ids(ids):
+    """``np.unique(ids, return_index=True, return_inverse=True)`` of non-negative ids (n,), by
+    counting instead of sorting: (sorted distinct ids, first position of each, each id's rank)."""
+    if not len(ids):
+        return ids, np.zeros(0, np.int64), np.zeros(0, np.int64)
+    present = np.zeros(int(ids.max()) + 1, dtype=bool)
+    present[ids] = True
+    unique = np.flatnonzero(present)
+    first = np.full(len(present), len(ids), dtype=np.int64)
+    np.minimum.at(first, ids, np.arange(len(ids), dtype=np.int64))
+    rank = np.cumsum(present) - 1
+    return unique, first[unique], rank[ids]
+
+
 def refracted_reach(beams, objects, stats=None):
     """``RefractedReach`` of ``beams`` against ``objects`` (a list, one entry per underwater
     object: (T, 3, 3) corners, ``ReceiverMesh`` or ``OccluderMesh``; their index is the object
     id). One first-hit ray per distinct water vertex (its beams share p and d) per object,
     each object in its own BVH: K·V rays (V water vertices, K objects)."""
     ids = np.asarray(beams.vertex_ids, dtype=np.int64).ravel()
-    unique, first_at, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    unique, first_at, inverse = _unique_ids(ids)
     start = beams.top.reshape(-1, 3)[first_at]
     direction = beams.directions.reshape(-1, 3)[first_at]
     heights = np.full((max(len(objects), 1), len(unique)), -np.inf)
@@ -493,10 +507,16 @@ def refracted_reach(beams, objects, stats=None):
                 t, hit, _ = cached_bvh(tri).first_hit(start[rays], direction[rays])
                 heights[k, rays] = np.where(hit >= 0, start[rays, 2] + np.where(hit >= 0, t, 0.0)
                                             * direction[rays, 2], -np.inf)
-    order = np.argsort(-heights, axis=0, kind="stable")
-    top = np.take_along_axis(heights, order[:1], axis=0)[0]
-    second = np.take_along_axis(heights, order[1:2], axis=0)[0] if len(heights) > 1 else np.full(len(unique), -np.inf)
-    first = np.where(np.isfinite(top), order[0], -1)
+    # The highest hit and the next (the first of equal heights leads, as a stable sort would put it).
+    leader = np.argmax(heights, axis=0)
+    top = np.take_along_axis(heights, leader[None], axis=0)[0]
+    if len(heights) > 1:
+        others = heights.copy()
+        np.put_along_axis(others, leader[None], -np.inf, axis=0)
+        second = others.max(axis=0)
+    else:
+        second = np.full(len(unique), -np.inf)
+    first = np.where(np.isfinite(top), leader, -1)
     shape = beams.vertex_ids.shape
     info = {"objects": len(objects), "vertices": len(unique), "rays": cast,
             "rays_without_box_test": len(objects) * len(unique)}
