@@ -94,8 +94,9 @@ def occluders_overlap_water_in_light_space(water_vertices, occluders, light):
     return bool(occluder_overlaps(water_vertices, occluders, light).any())
 
 
-def _shadow_candidates(water, points, light):
-    """(V,) water vertices that the occluder with corner ``points`` (n, 3) may shadow (above)."""
+def _shadow_candidates(water, points, light, memo=None):
+    """(V,) water vertices that the occluder with corner ``points`` (n, 3) may shadow (above).
+    memo: a dict kept across the occluders of one call (a sun's projection of the water is made once)."""
     if not len(points) or not len(water):
         return np.zeros(len(water), dtype=bool)
     if light.kind == SUN:
@@ -109,8 +110,14 @@ def _shadow_candidates(water, points, light):
     basis = np.stack([e1, np.cross(axis, e1)])
     w_rel, o_rel = water - origin, points - origin
     if light.kind == SUN:
-        w_xy, o_xy = w_rel @ basis.T, o_rel @ basis.T
-        closer = w_rel @ axis < float((o_rel @ axis).max())
+        if memo is None or "sun" not in memo:
+            projected = (w_rel @ basis.T, w_rel @ axis)
+            if memo is not None:
+                memo["sun"] = projected
+        else:
+            projected = memo["sun"]
+        (w_xy, w_axis), o_xy = projected, o_rel @ basis.T
+        closer = w_axis < float((o_rel @ axis).max())
     else:
         w_depth, o_depth = -(w_rel @ axis), -(o_rel @ axis)  # distance along the lamp's axis
         scale = max(float(np.abs(w_rel).max()), float(np.abs(o_rel).max()), 1e-30)
@@ -165,7 +172,8 @@ def vertex_light_visibility(water_vertices, light, occluders, stats=None, everyw
     if everywhere:
         masks = [np.full(len(water), len(t) > 0) for t in shapes]
     else:
-        masks = [_shadow_candidates(water, t.reshape(-1, 3), light) for t in shapes]
+        memo = {}
+        masks = [_shadow_candidates(water, t.reshape(-1, 3), light, memo) for t in shapes]
     overlapping = [t for t, m in zip(shapes, masks) if m.any()]
     info = {"occluders": len(shapes), "overlapping": len(overlapping), "triangles": 0, "rays": 0, "shadowed": 0}
     if overlapping:
