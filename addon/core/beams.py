@@ -149,7 +149,7 @@ def build_beams(vertices, triangles, normals, light, ior, light_weights=None):
     keep = (power > 0.0) & (area > 0.0) & np.all(beam_dirs[:, :, 2] < -MIN_DOWNWARD, axis=1)
 
     ids = canonical_vertex_ids(vertices, normals)[triangles[keep]]
-    return BeamSet(vertices[triangles][keep], beam_dirs[keep], power[keep],
+    return BeamSet(vertices[triangles[keep]], beam_dirs[keep], power[keep],
                    np.asarray(light.colour, dtype=np.float64), ids, flat_refraction(light, ior))
 
 
