@@ -236,18 +236,19 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencil
 
     Vertices are processed in chunks of similar ring size (sorted by size), each ring padded
     to the chunk's largest. Each fit is linear in the ring's heights: its gradient is
-    Σ_r c_r·h_r with stencils c (``_ring_stencils``) that depend only on the ring's position
-    in the fit's tangent plane. ``stencils``: a ``_StencilCache`` of the rings fitted over the
-    water plane (axis +z), reused where the vertices' xy are those it was made for (an
-    animated height field); the rows whose axis is tilted are fitted afresh.
+    Σ_r c_r·h_r with stencils c (``_Stencils``) that depend only on the ring's position in the
+    fit's tangent plane, made per degree when a chunk first needs it (the quadric only where a
+    cubic is not trusted). ``stencils``: a ``_StencilCache`` of the rings fitted over the water
+    plane (axis +z), reused where the vertices' xy are those it was made for (an animated height
+    field); the rows whose axis is tilted are fitted afresh.
     """
     count = len(vertices)
     normals = base.copy()
     ok = np.zeros(count, dtype=bool)
     up = np.all(axis == _UP, axis=1)
-    chunks = stencils.chunks(vertices, indptr, ring, degree) if stencils is not None else None
+    chunks = stencils.chunks(indptr, ring, vertices) if stencils is not None else None
     if chunks is None:
-        chunks = [_ring_stencils(vertices, indptr, ring, rows, axis[rows], degree) for rows in _chunk_rows(indptr)]
+        chunks = [_Stencils.of(indptr, ring, rows, axis[rows]) for rows in _chunk_rows(indptr)]
         refit = False  # fitted with their own axes already
     else:
         refit = True
@@ -258,9 +259,9 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencil
     for chunk in chunks:
         rows = chunk.rows
         tilted = ~up[rows]
+        fresh = None
         if refit and tilted.any():  # rings steeper than HEIGHT_FIELD_ANGLE: fitted in their own frame, this frame
-            chunk = chunk.merged(_ring_stencils(vertices, indptr, ring, rows[tilted], axis[rows[tilted]], degree),
-                                 tilted)
+            fresh = _Stencils.of(indptr, ring, rows[tilted], axis[rows[tilted]])
         nb, valid = chunk.nb, chunk.valid
         if tilted.any():
             h = np.einsum("nrj,nj->nr", vertices[nb] - vertices[rows][:, None, :], axis[rows])
@@ -280,10 +281,19 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencil
         gradient = np.zeros((len(rows), 2))
         trusted = np.zeros(len(rows), dtype=bool)
         for deg in (3, 2) if degree == 3 else (2,):
-            coefficients, good = chunk.fits[deg]
-            want = ~trusted & ~folded & good & finite & (chunk.used >= MIN_NEIGHBOURS[deg])
+            want = ~trusted & ~folded & finite
             if deg == 3:
                 want &= ~boundary[rows]
+            if not want.any():
+                continue
+            coefficients, good, used = chunk.fit(deg, vertices)
+            if fresh is not None:
+                c, g, n = fresh.fit(deg, vertices)
+                coefficients, good, used = coefficients.copy(), good.copy(), used.copy()
+                coefficients[tilted] = 0.0
+                coefficients[tilted, :, :c.shape[2]] = c
+                good[tilted], used[tilted] = g, n
+            want &= good & (used >= MIN_NEIGHBOURS[deg])
             if not want.any():
                 continue
             g = np.einsum("njr,nr->nj", coefficients[want], h[want])
@@ -316,65 +326,51 @@ def _chunk_rows(indptr):
 
 @dataclass(eq=False)
 class _Stencils:
-    """The fits of one chunk of vertices ``rows`` (n,): their padded rings ``nb`` (n, R) (``valid``
-    marks the real slots), ``used`` (n,) neighbours off the vertex in the fit plane, and per
-    degree (gradient stencils (n, 2, R), m⁻¹ per unit height; a mask of the fits within
-    ``MAX_CONDITION``)."""
+    """The fits of one chunk of vertices ``rows`` (n,) in the frames of their unit ``axis``
+    (n, 3): their padded rings ``nb`` (n, R) (``valid`` marks the real slots) and, per degree
+    once ``fit`` made it, (gradient stencils (n, 2, R) per unit height, a mask of the fits
+    within ``MAX_CONDITION``, the neighbours off the vertex in the fit plane (n,))."""
 
     rows: np.ndarray
     nb: np.ndarray
     valid: np.ndarray
-    used: np.ndarray
+    axis: np.ndarray
     fits: dict
 
-    def merged(self, other, mask):
-        """A copy with the rows ``mask`` taken from ``other`` (the same rows, refitted)."""
-        width = other.nb.shape[1]
-        fits = {}
-        for deg, (coefficients, good) in self.fits.items():
-            c, g = coefficients.copy(), good.copy()
-            c[mask] = 0.0
-            c[mask, :, :width] = other.fits[deg][0]
-            g[mask] = other.fits[deg][1]
-            fits[deg] = (c, g)
-        used = self.used.copy()
-        used[mask] = other.used
-        return _Stencils(self.rows, self.nb, self.valid, used, fits)
+    @classmethod
+    def of(cls, indptr, ring, rows, axis):
+        sizes = np.diff(indptr)
+        width = int(sizes[rows].max()) if len(rows) else 1
+        slot = np.arange(width)
+        valid = slot[None, :] < sizes[rows][:, None]
+        nb = ring[np.where(valid, indptr[rows][:, None] + slot[None, :], 0)]  # (n, R)
+        return cls(rows, nb, valid, axis, {})
 
+    def fit(self, degree, vertices):
+        """(stencils, trusted, used) of the fits of ``degree`` (made on the first call).
 
-def _ring_stencils(vertices, indptr, ring, rows, axis, degree):
-    """``_Stencils`` of vertices ``rows`` fitted in the frames of their unit ``axis`` (n, 3).
-
-    The weighted least-squares fit of the heights h_r = (p_r − p)·axis over the scaled tangent
-    coordinates solves Jacobi-scaled normal equations M g = Bᵀ W h; its gradient is
-    (M⁻¹ Bᵀ W)[:2] h / scale, whose rows are the stencils.
-    """
-    sizes = np.diff(indptr)
-    width = int(sizes[rows].max()) if len(rows) else 1
-    slot = np.arange(width)
-    valid = slot[None, :] < sizes[rows][:, None]
-    nb = ring[np.where(valid, indptr[rows][:, None] + slot[None, :], 0)]  # (n, R)
-    d = vertices[nb] - vertices[rows][:, None, :]
-    u, v = _tangent_basis(axis)
-    x = np.einsum("nrj,nj->nr", d, u)
-    y = np.einsum("nrj,nj->nr", d, v)
-    r2 = np.where(valid, x * x + y * y, 0.0)
-    used = np.count_nonzero(r2 > 0.0, axis=1)
-    scale = np.sqrt(r2.sum(axis=1) / np.maximum(used, 1))
-    inv = np.divide(1.0, scale, out=np.zeros_like(scale), where=scale > 0)[:, None]
-    x, y = x * inv, y * inv
-    weight = np.exp(-0.5 * (x * x + y * y) / WEIGHT_WIDTH**2) * (r2 > 0.0)
-    basis = _monomials(x, y, 9 if degree == 3 else 5)  # (n, R, terms)
-    weighted = basis * weight[:, :, None]
-    matrix = np.matmul(weighted.transpose(0, 2, 1), basis)
-    fits = {}
-    for deg in (3, 2) if degree == 3 else (2,):
-        k = 9 if deg == 3 else 5
-        rows_of_inverse, good = _gradient_rows(matrix[:, :k, :k])  # (n, 2, k): the first two rows of M⁻¹
-        coefficients = np.matmul(rows_of_inverse, weighted[:, :, :k].transpose(0, 2, 1)) * inv[:, :, None]
-        good &= np.all(np.isfinite(coefficients), axis=(1, 2))
-        fits[deg] = (np.where(good[:, None, None], coefficients, 0.0), good)
-    return _Stencils(rows, nb, valid, used, fits)
+        The weighted least-squares fit of the heights h_r = (p_r − p)·axis over the scaled
+        tangent coordinates solves Jacobi-scaled normal equations M g = Bᵀ W h; its gradient
+        is (M⁻¹ Bᵀ W)[:2] h / scale, whose rows are the stencils."""
+        if degree not in self.fits:
+            d = vertices[self.nb] - vertices[self.rows][:, None, :]
+            u, v = _tangent_basis(self.axis)
+            x = np.einsum("nrj,nj->nr", d, u)
+            y = np.einsum("nrj,nj->nr", d, v)
+            r2 = np.where(self.valid, x * x + y * y, 0.0)
+            used = np.count_nonzero(r2 > 0.0, axis=1)
+            scale = np.sqrt(r2.sum(axis=1) / np.maximum(used, 1))
+            inv = np.divide(1.0, scale, out=np.zeros_like(scale), where=scale > 0)[:, None]
+            x, y = x * inv, y * inv
+            weight = np.exp(-0.5 * (x * x + y * y) / WEIGHT_WIDTH**2) * (r2 > 0.0)
+            basis = _monomials(x, y, 9 if degree == 3 else 5)  # (n, R, terms)
+            weighted = basis * weight[:, :, None]
+            matrix = np.matmul(weighted.transpose(0, 2, 1), basis)
+            rows_of_inverse, good = _gradient_rows(matrix)  # (n, 2, k): the first two rows of M⁻¹
+            coefficients = np.matmul(rows_of_inverse, weighted.transpose(0, 2, 1)) * inv[:, :, None]
+            good &= np.all(np.isfinite(coefficients), axis=(1, 2))
+            self.fits[degree] = (np.where(good[:, None, None], coefficients, 0.0), good, used)
+        return self.fits[degree]
 
 
 class _StencilCache:
@@ -385,14 +381,13 @@ class _StencilCache:
         self.xy = None
         self.made = None
 
-    def chunks(self, vertices, indptr, ring, degree):
+    def chunks(self, indptr, ring, vertices):
         xy = vertices[:, :2]
-        if self.made is None or self.made[0] != degree or not np.array_equal(self.xy, xy):
+        if self.made is None or not np.array_equal(self.xy, xy):
             up = np.broadcast_to(_UP, (len(vertices), 3))
-            self.made = (degree, [_ring_stencils(vertices, indptr, ring, rows, up[rows], degree)
-                                  for rows in _chunk_rows(indptr)])
+            self.made = [_Stencils.of(indptr, ring, rows, up[rows]) for rows in _chunk_rows(indptr)]
             self.xy = xy.copy()
-        return self.made[1]
+        return self.made
 
 
 @dataclass(eq=False)
