@@ -296,7 +296,10 @@ def _fit_gradients(vertices, indptr, ring, axis, base, boundary, degree, stencil
             want &= good & (used >= MIN_NEIGHBOURS[deg])
             if not want.any():
                 continue
-            g = np.einsum("njr,nr->nj", coefficients[want], h[want])
+            if want.all():  # most chunks: no copies of the stencils
+                g = np.einsum("njr,nr->nj", coefficients, h)
+            else:
+                g = np.einsum("njr,nr->nj", coefficients[want], h[want])
             fine = np.all(np.isfinite(g), axis=1)
             pick = np.flatnonzero(want)[fine]
             gradient[pick] = g[fine]
