@@ -352,3 +352,18 @@ def test_topology_cache_reuses_and_is_invalidated():
     for radius in (1.0, 1.02):
         cached, plain = both(sphere * radius, quads)
         np.testing.assert_array_equal(cached, plain)
+
+
+def test_topology_cache_over_its_memory_budget_fits_per_frame(monkeypatch):
+    """A water whose stencils would exceed ``STENCIL_CACHE_BYTES`` keeps only its rings cached and
+    fits per frame (bounded chunks): the same normals, bit for bit."""
+    from addon.core import normals as module
+
+    vertices, triangles = irregular_mesh(FIELD, (-0.5, 0.5, -0.5, 0.5), 20)
+    base = vertex_normals(vertices, triangles)
+    monkeypatch.setattr(module, "STENCIL_CACHE_BYTES", 1)
+    cache = module.TopologyCache()
+    for _ in range(2):
+        np.testing.assert_array_equal(smooth_normals(vertices, triangles, base, cache=cache),
+                                      smooth_normals(vertices, triangles, base))
+    assert cache.entries[0].stencils.made is None and cache.hits == 1

@@ -44,6 +44,8 @@ MIN_NEIGHBOURS = {2: 7, 3: 12}  # distinct ring neighbours needed per fit degree
 WEIGHT_WIDTH = 0.5  # Gaussian weight width, in units of the ring's RMS radius
 RIDGE = 1e-12  # relative ridge on the scaled normal equations
 PAIR_BUDGET = 1 << 17  # (vertex, neighbour) pairs handled at once (memory bound)
+STENCIL_CACHE_BYTES = 256 << 20  # the most a water topology's cached stencils may hold
+STENCIL_BYTES_PER_NEIGHBOUR = 8 + 1 + 2 * (16 + 1)  # padded ring id, slot mask, two degrees' stencils
 
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -385,6 +387,10 @@ class _StencilCache:
         self.made = None
 
     def chunks(self, indptr, ring, vertices):
+        """The chunks' stencils (kept while xy stay), or None where they would hold more than
+        ``STENCIL_CACHE_BYTES`` (a very large water: fitted per frame in bounded chunks instead)."""
+        if len(ring) * STENCIL_BYTES_PER_NEIGHBOUR > STENCIL_CACHE_BYTES:
+            return None
         xy = vertices[:, :2]
         if self.made is None or not np.array_equal(self.xy, xy):
             up = np.broadcast_to(_UP, (len(vertices), 3))

@@ -462,7 +462,8 @@ def ray_inverse(directions):
 
 
 _BVHS = []  # (triangles, TriangleBVH) of the last objects cast against, newest first
-BVH_CACHE_SIZE = 32
+BVH_CACHE_SIZE = 32  # objects
+BVH_CACHE_TRIANGLES = 2_000_000  # at most this many triangles held (about 0.5 GB with their BVHs)
 
 
 def cached_bvh(triangles):
@@ -475,6 +476,8 @@ def cached_bvh(triangles):
     bvh = TriangleBVH(triangles)
     _BVHS.insert(0, (np.array(triangles, dtype=np.float64, copy=True), bvh))
     del _BVHS[BVH_CACHE_SIZE:]
+    while len(_BVHS) > 1 and sum(len(t) for t, _ in _BVHS) > BVH_CACHE_TRIANGLES:
+        _BVHS.pop()
     return bvh
 
 
