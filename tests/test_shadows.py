@@ -615,3 +615,99 @@ def test_degenerate_inputs_stay_finite():
     assert len(none.rows) == 0 and none.stats["beams_culled"] == 0
     reach = shadows.refracted_reach(beams, [])
     assert np.all(reach.first == -1) and np.all(np.isneginf(reach.z_first))
+
+
+# ----------------------------------------------------------------------------- culling's cost model
+def test_shadow_cull_cost_model_decides_both_ways(culled_scene):
+    """``frame_state.shadow_cull_decision``: under the board (a few hundred partly lit beams of
+    28 000) the predicted saving is below the predicted cost, so culling is skipped; with every
+    water vertex half lit (every beam partly lit) it is predicted to pay and runs; ``forced`` runs
+    it either way. The predictions are the stated formula of the model's constants."""
+    from addon.core import frame_state
+
+    w, vis, beams, _, _, _, _ = culled_scene
+    triangles = len(w.triangles)
+    skip = frame_state.shadow_cull_decision(beams, vis, triangles)
+    assert not skip["run"] and "≤ predicted cost" in skip["why"]
+    assert 0 < skip["partly_lit"] < 0.05 * len(beams)
+    cost = 1e-3 * (frame_state.CULL_US_PER_TRIANGLE * triangles + frame_state.UPDATE_US_PER_BEAM * len(beams))
+    assert skip["predicted_cost_ms"] == pytest.approx(cost, abs=1e-3)
+    assert skip["predicted_saving_ms"] == pytest.approx(1e-3 * frame_state.DOWNSTREAM_US_PER_BEAM
+                                                        * frame_state.CULLED_SHARE_OF_PARTLY_LIT
+                                                        * skip["partly_lit"], abs=1e-3)
+    half = np.full(len(w.vertices), 0.5)
+    run = frame_state.shadow_cull_decision(beams, half, triangles)
+    assert run["run"] and run["partly_lit"] == len(beams) and run["predicted_saving_ms"] > run["predicted_cost_ms"]
+    assert frame_state.shadow_cull_decision(beams, vis, triangles, forced=True)["run"]
+
+
+def test_shadow_cull_skipped_by_the_cost_model_in_the_frame_build():
+    """Through ``build_frame_state``: the board over wavy water at S_min 0.65 is left unculled
+    with the model's reason in ``passes`` (its beams bit for bit those of S_min = 1), and forcing
+    ``shadow_cull`` culls and records the model's prediction beside what it did."""
+    from addon.core.frame_state import FrameOptions, build_frame_state
+    from addon.core.scene_data import ReceiverMesh, SceneData
+    from addon.core.water_space import WaterSpace
+
+    field = WaveField([0.01, 0.008], [6.0, -3.0], [2.0, 7.0], [0.0, 1.0])
+    w = water(field, (-2.0, 2.0, -2.0, 2.0), 120)
+    board = box_mesh((-2.0, -1.45, 0.87), (-0.4, -0.95, 0.93))
+    c = np.array([[-2.0, -2.0, -1.5], [2.0, -2.0, -1.5], [2.0, 2.0, -1.5], [-2.0, 2.0, -1.5]])
+    tris = np.array([[0, 1, 2], [0, 2, 3]])
+    floor = ReceiverMesh("Floor", ((c[:, :2] + 2.0) / 4.0)[tris], c[tris], np.tile([0.0, 0.0, 1.0], (2, 3, 1)))
+    data = SceneData(WaterSpace(np.zeros(3), np.eye(3)), w, [floor], LIGHT, IOR, occluders=[board])
+    planned = build_frame_state(data, FrameOptions(normals="mesh", shadow_tolerance=0.65), 0)
+    plain = build_frame_state(data, FrameOptions(normals="mesh", shadow_tolerance=1.0), 0)
+    forced = build_frame_state(data, FrameOptions(normals="mesh", shadow_tolerance=0.65,
+                                                  force=frozenset({"shadow_cull"})), 0)
+    assert planned.passes["shadow_cull"].startswith("skipped: cost model:")
+    np.testing.assert_array_equal(planned.beams.vertex_ids, plain.beams.vertex_ids)
+    np.testing.assert_array_equal(planned.beams.power, plain.beams.power)
+    assert forced.passes["shadow_cull"]["beams_culled"] > 0
+    assert forced.passes["shadow_cull"]["cost_model"].endswith("(forced)")
+    assert set(planned.timing) >= {"normals", "visibility", "beams", "hierarchy", "shadow_cull", "unreached"}
+
+
+def test_refracted_reach_box_test_and_cached_bvhs_change_nothing():
+    """``refracted_reach`` casts only the rays that can enter each object's box, against BVHs kept
+    while the objects' corners stay the same: its heights and ids are bit for bit those of every
+    ray cast against a fresh BVH of each object (wavy water, the floor, a wall, a sphere and a box
+    under it, twice: the second time from the cache); fewer rays are cast than vertices × objects.
+    A moved object gets a new BVH (its new hits, not the cached ones)."""
+    w = water()
+    beams = beams_of(w)
+    wall = np.array([[[-0.6, -2, -3.0], [-0.6, 2, -3.0], [-0.6, 2, 0.0]],
+                     [[-0.6, -2, -3.0], [-0.6, 2, 0.0], [-0.6, -2, 0.0]]])
+    floor_tris = np.array([[[-3, -3, -1.5], [3, -3, -1.5], [3, 3, -1.5]],
+                           [[-3, -3, -1.5], [3, 3, -1.5], [-3, 3, -1.5]]])
+    objects = [floor_tris, wall, icosphere(0.12, 3, (-0.2, 0.1, -1.0)),
+               shadows.occluder_triangles([box_mesh((0.1, -0.3, -1.2), (0.4, 0.0, -0.9))])]
+
+    def brute(objs):
+        ids = beams.vertex_ids.ravel()
+        unique, first_at = np.unique(ids, return_index=True)
+        start, direction = beams.top.reshape(-1, 3)[first_at], beams.directions.reshape(-1, 3)[first_at]
+        heights = np.full((len(objs), len(unique)), -np.inf)
+        for k, tri in enumerate(objs):
+            t, hit, _ = TriangleBVH(tri).first_hit(start, direction)
+            heights[k] = np.where(hit >= 0, start[:, 2] + np.where(hit >= 0, t, 0.0) * direction[:, 2], -np.inf)
+        return heights[:, np.searchsorted(unique, ids)].reshape(len(objs), *beams.vertex_ids.shape)
+
+    for objs in (objects, objects, [objects[0], objects[1] + [0.05, 0.0, 0.0], *objects[2:]]):
+        stats = {}
+        reach = shadows.refracted_reach(beams, objs, stats)
+        heights = brute(objs)
+        top = np.max(heights, axis=0)
+        np.testing.assert_array_equal(reach.z_first, top)
+        np.testing.assert_array_equal(reach.first, np.where(np.isfinite(top), np.argmax(heights, axis=0), -1))
+        np.testing.assert_array_equal(reach.z_second, np.sort(heights, axis=0)[-2])
+        assert stats["rays"] < stats["rays_without_box_test"]
+
+
+def test_unique_ids_by_counting_is_numpys_unique():
+    """``shadows._unique_ids`` (counting, no sort) returns what ``np.unique(ids, return_index=True,
+    return_inverse=True)`` does, on empty, single, repeated and sparse ids."""
+    rng = np.random.default_rng(7)
+    for ids in (np.zeros(0, np.int64), np.array([5]), rng.integers(0, 50, 1000), rng.integers(0, 10**6, 3000)):
+        for mine, numpys in zip(shadows._unique_ids(ids), np.unique(ids, return_index=True, return_inverse=True)):
+            np.testing.assert_array_equal(mine, numpys)

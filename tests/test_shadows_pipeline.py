@@ -81,10 +81,11 @@ def scene_data(occluders, receivers=None, n=MESH, field=FIELD, extent=EXTENT):
 
 def frame(occluders, s_min=1.0, shadows=True, **scene):
     """The ``FrameState`` of a scene (Blender's mesh normals, as the reference's beams use; every
-    beam kept, also those reaching no receiver, so its beams are those built directly)."""
+    beam kept, also those reaching no receiver, so its beams are those built directly; shadow
+    culling run wherever S_min < 1, whatever its cost model predicts)."""
     return build_frame_state(scene_data(occluders, **scene),
                              FrameOptions(normals="mesh", shadows=shadows, shadow_tolerance=s_min,
-                                          force=frozenset({"unreached"})), 0)
+                                          force=frozenset({"unreached", "shadow_cull"})), 0)
 
 
 def _blocked(state, rows, index, shadows=True):
@@ -324,7 +325,7 @@ def test_no_occluder_is_bit_identical_to_shadows_off():
     ``blocked_below`` of −inf everywhere gives bit for bit the result without it."""
     on, off = frame([], n=120), frame([], n=120, shadows=False)
     assert on.reach is None
-    assert set(off.passes) == {"normals", "unreached"}  # shadows off: no shadow pass recorded at all
+    assert set(off.passes) == {"normals", "unreached", "hierarchy"}  # shadows off: no shadow pass recorded
     for key in ("light_visibility", "shadow_cull", "underwater_shadows"):
         assert on.passes[key].startswith("skipped"), (key, on.passes[key])
     for name in ("top", "directions", "power", "vertex_ids"):
@@ -464,7 +465,10 @@ def test_gpu_twins_equal_the_cpu_kernels(gpu_scene):
 
     uv = UVCaustics(state, 48)
     samples = [gpu_backend.shared("uv_gbuffer").samples(frame_gpu_batch(state, k), 48, 48) for k in range(2)]
-    values = UVCaustics._irradiance(state, samples, "vector")
+    from addon.pipeline import draw_uv  # what the UV textures hold (the preview calls the bake's path)
+
+    values = np.concatenate([draw_uv(state, k, 48, 1, "vector", "gpu", "points").image.reshape(-1, 3)[s.texel]
+                             for k, s in enumerate(samples)])
     cpu = np.concatenate([_cpu_light(state, s.positions, s.normals, k) for k, s in enumerate(samples)])
     assert rel_l1(values, cpu) <= 1e-4 and len(uv.textures) == 2
 

@@ -94,8 +94,9 @@ def occluders_overlap_water_in_light_space(water_vertices, occluders, light):
     return bool(occluder_overlaps(water_vertices, occluders, light).any())
 
 
-def _shadow_candidates(water, points, light):
-    """(V,) water vertices that the occluder with corner ``points`` (n, 3) may shadow (above)."""
+def _shadow_candidates(water, points, light, memo=None):
+    """(V,) water vertices that the occluder with corner ``points`` (n, 3) may shadow (above).
+    memo: a dict kept across the occluders of one call (a sun's projection of the water is made once)."""
     if not len(points) or not len(water):
         return np.zeros(len(water), dtype=bool)
     if light.kind == SUN:
@@ -109,8 +110,14 @@ def _shadow_candidates(water, points, light):
     basis = np.stack([e1, np.cross(axis, e1)])
     w_rel, o_rel = water - origin, points - origin
     if light.kind == SUN:
-        w_xy, o_xy = w_rel @ basis.T, o_rel @ basis.T
-        closer = w_rel @ axis < float((o_rel @ axis).max())
+        if memo is None or "sun" not in memo:
+            projected = (w_rel @ basis.T, w_rel @ axis)
+            if memo is not None:
+                memo["sun"] = projected
+        else:
+            projected = memo["sun"]
+        (w_xy, w_axis), o_xy = projected, o_rel @ basis.T
+        closer = w_axis < float((o_rel @ axis).max())
     else:
         w_depth, o_depth = -(w_rel @ axis), -(o_rel @ axis)  # distance along the lamp's axis
         scale = max(float(np.abs(w_rel).max()), float(np.abs(o_rel).max()), 1e-30)
@@ -165,7 +172,8 @@ def vertex_light_visibility(water_vertices, light, occluders, stats=None, everyw
     if everywhere:
         masks = [np.full(len(water), len(t) > 0) for t in shapes]
     else:
-        masks = [_shadow_candidates(water, t.reshape(-1, 3), light) for t in shapes]
+        memo = {}
+        masks = [_shadow_candidates(water, t.reshape(-1, 3), light, memo) for t in shapes]
     overlapping = [t for t, m in zip(shapes, masks) if m.any()]
     info = {"occluders": len(shapes), "overlapping": len(overlapping), "triangles": 0, "rays": 0, "shadowed": 0}
     if overlapping:
@@ -177,7 +185,7 @@ def vertex_light_visibility(water_vertices, light, occluders, stats=None, everyw
             direction, t_max = np.broadcast_to(_to_light(light), x.shape), np.inf
         else:
             direction, t_max = np.asarray(light.position, dtype=np.float64) - x, 1.0
-        hit = TriangleBVH(tri).any_hit(x, direction, t_max)
+        hit = cached_bvh(tri).any_hit(x, direction, t_max)
         visibility[candidates[hit]] = 0.0
         info["shadowed"] = int(hit.sum())
     if stats is not None:
@@ -423,27 +431,106 @@ def reach_bias(*points):
     return REACH_BIAS * scale
 
 
+BOX_TEST_PAD = 1e-7  # of the box's size: rays this close outside an object's box are cast too
+
+
+def rays_meeting_box(origins, directions, lo, hi, inverse=None):
+    """(R,) False where the ray o + t·d (t > 0) cannot meet the box [lo, hi] (padded by
+    ``BOX_TEST_PAD`` × its size, more than ``TriangleBVH``'s own padding); True otherwise
+    (non-finite rays included: the BVH refuses them itself). inverse: (3, R) 1/d per axis
+    (``ray_inverse``) when already made, origins then (3, R) too."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    pad = BOX_TEST_PAD * max(float(np.abs(np.concatenate([lo, hi])).max()), float(np.max(hi - lo)), 1e-30)
+    if inverse is None:
+        origins, inverse = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).T), ray_inverse(directions)
+    near = far = None
+    with np.errstate(invalid="ignore", over="ignore"):
+        for k in range(3):
+            t1 = (lo[k] - pad - origins[k]) * inverse[k]
+            t2 = (hi[k] + pad - origins[k]) * inverse[k]
+            low, high = np.minimum(t1, t2), np.maximum(t1, t2)
+            near = low if near is None else np.maximum(near, low, out=near)
+            far = high if far is None else np.minimum(far, high, out=far)
+    return ~(far < np.maximum(near, 0.0))
+
+
+def ray_inverse(directions):
+    """(3, R) 1/d per axis, components below 1e-200 replaced by ±1e-200 (signs kept, finite)."""
+    d = np.asarray(directions, dtype=np.float64)
+    d = np.where(np.abs(d) < 1e-200, np.copysign(1e-200, d), d)
+    return np.ascontiguousarray((1.0 / d).T)
+
+
+_BVHS = []  # (triangles, TriangleBVH) of the last objects cast against, newest first
+BVH_CACHE_SIZE = 32  # objects
+BVH_CACHE_TRIANGLES = 2_000_000  # at most this many triangles held (about 0.5 GB with their BVHs)
+
+
+def cached_bvh(triangles):
+    """The ``TriangleBVH`` of ``triangles`` (T, 3, 3), reused while an object keeps the same
+    corners bit for bit (receivers and occluders rarely move during playback or a bake)."""
+    for k, (tri, bvh) in enumerate(_BVHS):
+        if tri.shape == triangles.shape and np.array_equal(tri, triangles):
+            _BVHS.insert(0, _BVHS.pop(k))
+            return bvh
+    bvh = TriangleBVH(triangles)
+    _BVHS.insert(0, (np.array(triangles, dtype=np.float64, copy=True), bvh))
+    del _BVHS[BVH_CACHE_SIZE:]
+    while len(_BVHS) > 1 and sum(len(t) for t, _ in _BVHS) > BVH_CACHE_TRIANGLES:
+        _BVHS.pop()
+    return bvh
+
+
+def _unique_ids(ids):
+    """``np.unique(ids, return_index=True, return_inverse=True)`` of non-negative ids (n,), by
+    counting instead of sorting: (sorted distinct ids, first position of each, each id's rank)."""
+    if not len(ids):
+        return ids, np.zeros(0, np.int64), np.zeros(0, np.int64)
+    present = np.zeros(int(ids.max()) + 1, dtype=bool)
+    present[ids] = True
+    unique = np.flatnonzero(present)
+    first = np.full(len(present), len(ids), dtype=np.int64)
+    np.minimum.at(first, ids, np.arange(len(ids), dtype=np.int64))
+    rank = np.cumsum(present) - 1
+    return unique, first[unique], rank[ids]
+
+
 def refracted_reach(beams, objects, stats=None):
     """``RefractedReach`` of ``beams`` against ``objects`` (a list, one entry per underwater
     object: (T, 3, 3) corners, ``ReceiverMesh`` or ``OccluderMesh``; their index is the object
     id). One first-hit ray per distinct water vertex (its beams share p and d) per object,
     each object in its own BVH: K·V rays (V water vertices, K objects)."""
     ids = np.asarray(beams.vertex_ids, dtype=np.int64).ravel()
-    unique, first_at, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    unique, first_at, inverse = _unique_ids(ids)
     start = beams.top.reshape(-1, 3)[first_at]
     direction = beams.directions.reshape(-1, 3)[first_at]
     heights = np.full((max(len(objects), 1), len(unique)), -np.inf)
+    cast, columns, inverse_d = 0, np.ascontiguousarray(start.T), ray_inverse(direction)
     for k, obj in enumerate(objects):  # a handful of objects
         tri = _receiver_corners(obj)
         if len(tri) and len(unique):
-            t, hit, _ = TriangleBVH(tri).first_hit(start, direction)
-            heights[k] = np.where(hit >= 0, start[:, 2] + np.where(hit >= 0, t, 0.0) * direction[:, 2], -np.inf)
-    order = np.argsort(-heights, axis=0, kind="stable")
-    top = np.take_along_axis(heights, order[:1], axis=0)[0]
-    second = np.take_along_axis(heights, order[1:2], axis=0)[0] if len(heights) > 1 else np.full(len(unique), -np.inf)
-    first = np.where(np.isfinite(top), order[0], -1)
+            # Only the rays that can enter the object's box are cast (the same hits: the BVH's root
+            # box is that box, padded by less), against the object's BVH, kept while it does not change.
+            rays = np.flatnonzero(rays_meeting_box(columns, None, tri.reshape(-1, 3).min(axis=0),
+                                                   tri.reshape(-1, 3).max(axis=0), inverse_d))
+            cast += len(rays)
+            if len(rays):
+                t, hit, _ = cached_bvh(tri).first_hit(start[rays], direction[rays])
+                heights[k, rays] = np.where(hit >= 0, start[rays, 2] + np.where(hit >= 0, t, 0.0)
+                                            * direction[rays, 2], -np.inf)
+    # The highest hit and the next (the first of equal heights leads, as a stable sort would put it).
+    leader = np.argmax(heights, axis=0)
+    top = np.take_along_axis(heights, leader[None], axis=0)[0]
+    if len(heights) > 1:
+        others = heights.copy()
+        np.put_along_axis(others, leader[None], -np.inf, axis=0)
+        second = others.max(axis=0)
+    else:
+        second = np.full(len(unique), -np.inf)
+    first = np.where(np.isfinite(top), leader, -1)
     shape = beams.vertex_ids.shape
-    info = {"objects": len(objects), "vertices": len(unique), "rays": len(objects) * len(unique)}
+    info = {"objects": len(objects), "vertices": len(unique), "rays": cast,
+            "rays_without_box_test": len(objects) * len(unique)}
     if stats is not None:
         stats.update(info)
     return RefractedReach(top[inverse].reshape(shape), first[inverse].reshape(shape),
