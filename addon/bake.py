@@ -167,9 +167,11 @@ class BakeJob:
     def _frame(self, frame, written):
         settings, report = self.settings, self.report
         self.context.scene.frame_set(frame)
+        reading = time.perf_counter()
         data = read_frame(self.context.evaluated_depsgraph_get(), self.scene_setup)
+        read_seconds = time.perf_counter() - reading
         projection = data.projection
-        key = frame_fingerprint(data, settings, report.backend, self.folders)
+        key = frame_fingerprint(data, settings, report.backend, self.folders, self.scene_setup.medium)
         if settings.resume:
             old = bake_records.read_record(settings.out_dir, frame)
             if bake_records.reusable(settings.out_dir, old, key):
@@ -183,6 +185,7 @@ class BakeJob:
             state = prepare(None, self.scene_setup, frame, previous=self._state, data=data)
             self._state = state
             record = bake_frame(state, settings, report.backend, self.folders, written)
+            record["stage_seconds"] = {"read": round(read_seconds, 4), **record["stage_seconds"]}
             record["warnings"] = list(state.warnings[len(self.scene_setup.roles.warnings):])
         for warning in record["warnings"]:  # a repeated frame repeats its source's warnings too
             self.log(f"warning: frame {frame}: {warning}")
@@ -297,6 +300,9 @@ def explain_lines(record):
     """The plan of a frame's record as lines: each stage, what it did or why it was left out."""
     lines = [f"{stage}: {what}" for stage, what in record.get("plan", {}).items()]
     lines += [f"{stage}: {what}" for stage, what in record.get("passes", {}).items()]
+    seconds = {**record.get("stage_seconds", {}), **record.get("timing", {})}
+    if seconds:
+        lines.append("seconds: " + ", ".join(f"{k} {v:.3f}" for k, v in seconds.items()))
     for name, entry in record.get("receivers", {}).items():
         stats = entry.get("integration")
         if stats:
@@ -320,10 +326,13 @@ def link_or_copy(source, target):
     os.replace(temporary, target)
 
 
-def frame_fingerprint(data, settings, backend, folders):
+def frame_fingerprint(data, settings, backend, folders, medium=None):
     """Fingerprint of everything a frame's images depend on: the evaluated scene data, the
-    settings that change pixels, the backend that ran, the output names and this version."""
+    settings that change pixels, the water's medium (when not clear), the backend that ran, the
+    output names and this version."""
     pixels = {k: getattr(settings, k) for k in pixel_fields("bake")}
+    if medium is not None and not medium.clear:
+        pixels["medium"] = (medium.absorption, medium.scattering, medium.anisotropy)
     return fingerprint(data.water, data.receivers, data.light, data.ior, data.space, pixels, backend,
                        folders, VERSION)
 
@@ -392,6 +401,7 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         outputs[receiver.name] = entry
     return {"frame": frame, "beams": len(state.beams), "flux_w_rgb": [float(f) for f in state.beams.total_flux],
             "receivers": outputs, "timing": {k: round(v, 4) for k, v in timing.items()},
+            "stage_seconds": {k: round(v, 4) for k, v in state.timing.items()},
             "passes": plain(state.passes), "mode": mode,
             "plan": {**plan, "unlit": (f"{', '.join(unlit)}: no beam reaches it, zeros" if unlit
                                        else "every receiver is reached" if "unlit" not in force else "forced")}}

@@ -19,6 +19,7 @@ from .core.cpu_irradiance import irradiance_at_points, resolve_irradiance
 from .core.diagnosis import check_beam_range, frame_warnings
 from .core.footprints import integrate_texels
 from .core.frame_state import FrameOptions, build_frame_state
+from .core.medium import CLEAR, check_medium, integrate_texels_absorbed, medium_warnings
 from .core.projector import projector_receiver
 from .core.reflection import reflected_frame_state, reflections_plan
 from .core.uv_raster import average_subsamples, rasterize_uv
@@ -33,6 +34,7 @@ class SceneSetup:
     roles: Roles
     ior: float
     settings: object
+    medium: object = CLEAR  # ``core.medium.Medium``: the settings', else the water material's, else clear
 
 
 def setup(scene, settings):
@@ -43,7 +45,11 @@ def setup(scene, settings):
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light,
                           projector=getattr(settings, "projector", False), reflections=settings.reflections)
     ior = settings.ior if settings.ior is not None else roles.ior if roles.ior is not None else scene_ior(scene)
-    return SceneSetup(roles, float(ior), settings)
+    material = roles.medium or CLEAR
+    medium = check_medium(material.absorption if settings.absorption is None else settings.absorption,
+                          material.scattering if settings.scattering is None else settings.scattering,
+                          material.anisotropy if settings.anisotropy is None else settings.anisotropy)
+    return SceneSetup(roles, float(ior), settings, medium)
 
 
 def read_frame(depsgraph, scene_setup):
@@ -71,11 +77,16 @@ def prepare(depsgraph, scene_setup, frame, previous=None, data=None):
     ``SceneData`` when already read (``read_frame``), else it is read from ``depsgraph``.
     """
     options = FrameOptions.from_settings(scene_setup.settings)
+    if scene_setup.medium.scatters and getattr(scene_setup.settings, "render_pass", None) in ("shaded", "shafts"):
+        options = replace(options, force=options.force | {"unreached"})  # beams light the water, not only receivers
     if data is None:
         data = read_frame(depsgraph, scene_setup)
     state = build_frame_state(data, options, frame, previous)
     check_beam_range(state.beams, data.light_name, float(data.light.strength))
     state.warnings.extend(frame_warnings(data, state.beams, scene_setup.settings.reflections))
+    if not scene_setup.medium.clear:
+        state.medium = scene_setup.medium
+        state.warnings.extend(medium_warnings(scene_setup.medium, state.beams, state.receivers))
     run, why = reflections_plan(data, scene_setup.settings.reflections)
     state.passes["reflections"] = why
     if run:
@@ -148,9 +159,11 @@ def draw_uv(state, index, resolution, samples=1, mode="vector", backend="cpu", i
 
 
 def _draw_uv_light(state, index, resolution, samples, mode, backend, integration, band_samples):
-    """``draw_uv`` of one state's own beams (transmitted, or a reflected state's mirrored ones)."""
+    """``draw_uv`` of one state's own beams (transmitted, or a reflected state's mirrored ones), through
+    the state's medium (``state.medium``: absorbing along the beams, per channel; None: clear)."""
+    medium = state.medium
     if integration == "exact":
-        return _draw_uv_exact(state, index, resolution, backend)
+        return _draw_uv_exact(state, index, resolution, backend, medium)
     fine = resolution * samples
     band_rows = max(1, band_samples // (fine * samples))  # image rows per band
     image = np.zeros((resolution, resolution, 3))
@@ -160,7 +173,7 @@ def _draw_uv_light(state, index, resolution, samples, mode, backend, integration
         started = time.perf_counter()
         points = _band_samples(state, index, fine, (first * samples, stop * samples), backend)
         rastered = time.perf_counter()
-        values = _irradiance(state, index, points, mode, backend)
+        values = _irradiance(state, index, points, mode, backend, medium)
         image[first:stop] = average_subsamples(points.texel, values, resolution, samples,
                                                rows=(first, stop)).reshape(stop - first, resolution, 3)
         count += len(points.texel)
@@ -181,8 +194,9 @@ def _band_samples(state, index, fine, rows, backend):
     return rasterize_uv(receiver.uv, receiver.positions, receiver.normals, fine, fine, rows=rows)
 
 
-def _irradiance(state, index, points, mode, backend):
-    """RGB irradiance (K, 3), W/m², at the ``TexelSamples`` ``points``."""
+def _irradiance(state, index, points, mode, backend, medium=None):
+    """RGB irradiance (K, 3), W/m², at the ``TexelSamples`` ``points`` (``medium``: absorbing along
+    the beams, per channel)."""
     values = np.zeros((len(points.texel), 3))
     if len(points.texel) and len(state.beams):
         box = points_box(points.positions)
@@ -193,12 +207,14 @@ def _irradiance(state, index, points, mode, backend):
         if backend == "gpu":
             from . import gpu_backend
 
-            vectors, density = gpu_backend.shared("gather").light_sums(state, points.positions, rows, index)
+            vectors, density = gpu_backend.shared("gather").light_sums(state, points.positions, rows, index,
+                                                                       medium=medium)
             with np.errstate(over="ignore", invalid="ignore"):  # float32 overflow: bake_frame checks
                 values = resolve_irradiance(state.beams, vectors, density, points.normals, mode)
         else:
             values = irradiance_at_points(state.beams.subset(rows), points.positions, points.normals, mode,
-                                          prefiltered=True, blocked_below=_blocked_below(state, rows, index))
+                                          prefiltered=True, blocked_below=_blocked_below(state, rows, index),
+                                          medium=medium)
     return values
 
 
@@ -208,10 +224,15 @@ def _blocked_below(state, rows, index):
     return None if state.reach is None else state.reach.corner_heights(rows, index)
 
 
-def _draw_uv_exact(state, index, resolution, backend):
+def _draw_uv_exact(state, index, resolution, backend, medium=None):
     receiver = state.receivers[index]
     started = time.perf_counter()
-    if backend == "gpu":
+    if medium is not None:  # the GPU footprint splat has no absorption: the CPU integrates it
+        rows = np.sort(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows)
+        result = integrate_texels_absorbed(state.beams.subset(rows), receiver.uv, receiver.positions,
+                                           receiver.normals, resolution, resolution, medium,
+                                           blocked_below=_blocked_below(state, rows, index))
+    elif backend == "gpu":
         from .gpu_backend.footprints_gpu import integrate_texels_gpu
 
         result = integrate_texels_gpu(state.beams, receiver.uv, receiver.positions, receiver.normals,
@@ -220,7 +241,8 @@ def _draw_uv_exact(state, index, resolution, backend):
         rows = np.sort(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows)
         result = integrate_texels(state.beams.subset(rows), receiver.uv, receiver.positions, receiver.normals,
                                   resolution, resolution, blocked_below=_blocked_below(state, rows, index))
-    image = result.irradiance[:, None] * np.asarray(state.beams.colour, dtype=np.float64)[None, :]
+    irradiance = result.irradiance if result.irradiance.ndim == 2 else result.irradiance[:, None]  # (N, 3): absorbed
+    image = irradiance * np.asarray(state.beams.colour, dtype=np.float64)[None, :]
     texels = int(np.count_nonzero(result.patch_area))
     return UVImage(image.reshape(resolution, resolution, 3), texels,
                    {"raster": 0.0, "irradiance": time.perf_counter() - started}, dict(getattr(result, "stats", {})))

@@ -3,6 +3,8 @@
 The viewport preview draws with the same ``pipeline.draw_view``, so the two cannot drift apart.
 """
 
+import time
+
 import numpy as np
 
 from .core.diagnosis import check_float32_range, fits_float32
@@ -86,8 +88,11 @@ def render(context, settings, log=print):
         for stage, what in {"mode": f"{mode}: {why}", **state.passes}.items():
             log(f"plan: {stage}: {what}")
     view = water_space_view(state.scene.space, view)
+    medium = scene_setup.medium
     result = draw_view(state, view, mode, settings.render_pass == "shaded", settings.ambient,
-                       settings.culling, timed=True)
+                       settings.culling, timed=True, keep_gbuffer=not medium.clear)
+    if not medium.clear or settings.render_pass == "shafts":
+        _through_medium(state, view, settings, mode, result, medium)
     if not fits_float32(result.image):
         _refuse_overflow(state, view, settings, result, mode)
     write_exr(settings.out, result.image)
@@ -97,6 +102,47 @@ def render(context, settings, log=print):
         f"on {renderer}: {stages}")
     log(shadow_report(state.passes))
     return result
+
+
+def _through_medium(state, view, settings, mode, result, medium):
+    """The render through the water's ``medium`` (``core.medium``), in place: the caustics absorbed
+    along the beams (the screen pass has no medium yet: E again by the GPU gather at the G-buffer's
+    points, per receiver for the underwater shadows), for the shaded pass the receivers' radiance
+    dimmed along the view ray and the light shafts added (W·m⁻²·sr⁻¹), for the ``shafts`` pass the
+    shafts alone."""
+    from . import gpu_backend
+    from .core.cpu_irradiance import resolve_irradiance
+    from .core.medium import FAR, view_transmittance
+    from .gpu_backend import resources
+    from .gpu_backend.shafts import ShaftPass, view_rays
+
+    width, height = view.width, view.height
+    surface_z = float(np.mean(state.scene.water.vertices[:, 2]))  # the water's mean plane, water space
+    gbuffer = gpu_backend.shared("screen").gbuffer.targets(width, height)[0]
+    started = time.perf_counter()
+    shafts = ShaftPass().render(state, view, medium, surface_z, settings.culling) if medium.scatters else None
+    result.timing["shafts"] = time.perf_counter() - started
+    if settings.render_pass == "shafts":
+        result.image = np.zeros((height, width, 3), np.float32) if shafts is None else shafts.image
+        return
+    if medium.clear:
+        return
+    covered = result.covered
+    albedo = resources.read_texture(gbuffer[2], height, width)
+    ids = np.rint(albedo[:, :, 3]).astype(np.int64)  # the pixel's receiver (underwater shadows)
+    irradiance = np.zeros((height, width, 3))
+    vectors, density = gpu_backend.shared("gather").light_sums(state, result.positions[covered], None, ids[covered],
+                                                               medium=medium)
+    with np.errstate(over="ignore", invalid="ignore"):  # float32 overflow: checked after, as the screen pass
+        irradiance[covered] = resolve_irradiance(state.beams, vectors, density, result.normals[covered], mode)
+    if settings.render_pass != "shaded":
+        result.image = irradiance.astype(np.float32)
+        return
+    radiance = np.where(covered[..., None], albedo[:, :, :3] * (settings.ambient + irradiance) / np.pi, 0.0)
+    o, v = view_rays(view.view_proj, view.eye, width, height)
+    s_max = np.where(covered.ravel(), np.sum((result.positions.reshape(-1, 3) - o) * v, axis=1), FAR)
+    radiance *= view_transmittance(medium, o, v, s_max, surface_z).reshape(height, width, 3)
+    result.image = (radiance + (0.0 if shafts is None else shafts.image)).astype(np.float32)
 
 
 def _refuse_overflow(state, view, settings, result, mode):

@@ -11,6 +11,7 @@ import numpy as np
 
 from .core.errors import CausticInputError
 from .core.lights import Light
+from .core.medium import medium_from_material
 from .core.mesh import require_finite, triangle_area_vectors
 from .core.scene_data import OccluderMesh, ReceiverMesh, SceneData, WaterMesh
 from .core.water_space import WaterSpace
@@ -22,7 +23,6 @@ MAX_DISTANCE = 1e6
 
 
 OK, WARNING, ERROR = "OK", "WARNING", "ERROR"
-IOR_NODES = ("BSDF_PRINCIPLED", "BSDF_GLASS", "BSDF_REFRACTION")
 TRANSMISSIVE = 0.5  # a Principled BSDF with at least this Transmission Weight makes its object water
 
 
@@ -61,6 +61,7 @@ class Roles:
     projected: list = field(default_factory=list)
     ior: float = None
     findings: list = field(default_factory=list)
+    medium: object = None  # ``core.medium.Medium`` of the water material's volume (None: it has none)
 
 
 @dataclass
@@ -123,7 +124,10 @@ def pick_roles(scene, water=None, receivers=None, light=None, projector=False, r
             return RolePick(findings, None, error)
         if obj.name not in rendered:
             warnings.append(f"{obj.name}: used as {what} although it is disabled for rendering")
-    roles = Roles(water_obj, receiver_objs, light_obj, warnings, occluders, projected, ior, findings)
+    medium, note = water_medium(water_obj)
+    if note:
+        warnings.append(note)
+    roles = Roles(water_obj, receiver_objs, light_obj, warnings, occluders, projected, ior, findings, medium)
     return RolePick(findings, roles)
 
 
@@ -181,35 +185,59 @@ def _material_nodes(obj):
     return material, tree, tree.nodes
 
 
+def _refracts(node):
+    """True for a Glass or Refraction BSDF, or a Principled BSDF with Transmission Weight ≥ ``TRANSMISSIVE``."""
+    if node.type in ("BSDF_GLASS", "BSDF_REFRACTION"):
+        return True
+    if node.type == "BSDF_PRINCIPLED":
+        weight = node.inputs.get("Transmission Weight") or node.inputs.get("Transmission")
+        return weight is not None and (weight.is_linked or float(weight.default_value) >= TRANSMISSIVE)
+    return False
+
+
 def refracting_node(obj):
-    """The node that makes the object's active material refract (Glass or Refraction BSDF, or a
-    Principled BSDF with Transmission Weight ≥ ``TRANSMISSIVE``), else None."""
+    """The node that makes the object's active material refract (``_refracts``), else None."""
     _material, _tree, nodes = _material_nodes(obj)
-    for node in nodes:
-        if node.type in ("BSDF_GLASS", "BSDF_REFRACTION"):
-            return node
-        if node.type == "BSDF_PRINCIPLED":
-            weight = node.inputs.get("Transmission Weight") or node.inputs.get("Transmission")
-            if weight is not None and (weight.is_linked or float(weight.default_value) >= TRANSMISSIVE):
-                return node
-    return None
+    return next((node for node in nodes if _refracts(node)), None)
 
 
 def material_ior(obj):
-    """The IOR of the object's active material: the unlinked ``IOR`` input of the Principled, Glass
-    or Refraction BSDF plugged into its active Material Output, else of the first such BSDF, else None."""
+    """The IOR of the object's active material: the unlinked ``IOR`` input of the refracting BSDF
+    (``_refracts``: Glass, Refraction, transmissive Principled) plugged into its active Material
+    Output, else of the first refracting BSDF, else None (an opaque Principled's IOR is no water's)."""
     _material, _tree, nodes = _material_nodes(obj)
-    candidates = [n for n in nodes if n.type in IOR_NODES]
+    candidates = [n for n in nodes if _refracts(n)]
     for output in (n for n in nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output):
         surface = output.inputs.get("Surface")
         links = surface.links if surface is not None else ()
-        if links and links[0].from_node.type in IOR_NODES:
+        if links and _refracts(links[0].from_node):
             candidates.insert(0, links[0].from_node)
     for node in candidates:
         socket = node.inputs.get("IOR")
         if socket is not None and not socket.is_linked:
             return float(str(np.float32(socket.default_value)))  # float32 in Blender: 1.333, not 1.33299994
     return None
+
+
+def water_medium(water):
+    """(``core.medium.Medium`` of the water material's volume or None without one, a warning or '').
+    Volume Absorption and Principled Volume are read as Cycles defines them
+    (``core.medium.medium_from_material``); another volume shader is not modelled (the warning)."""
+    _material, _tree, nodes = _material_nodes(water)
+    output = next((n for n in nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    socket = None if output is None else output.inputs.get("Volume")
+    if socket is None or not socket.is_linked:
+        return None, ""
+    node = socket.links[0].from_node
+    inputs = {name: node.inputs[name].default_value for name in ("Color", "Density", "Absorption Color", "Anisotropy")
+              if name in node.inputs}
+    if node.bl_idname == "ShaderNodeVolumeAbsorption":
+        return medium_from_material(node.bl_idname, inputs["Color"][:3], inputs["Density"]), ""
+    if node.bl_idname == "ShaderNodeVolumePrincipled":
+        return medium_from_material(node.bl_idname, inputs["Color"][:3], inputs["Density"],
+                                    inputs["Absorption Color"][:3], inputs["Anisotropy"]), ""
+    return None, (f"{water.name}: its material's volume shader ({node.name}) is not modelled; the water is clear "
+                  "(use Volume Absorption or Principled Volume, or --absorption)")
 
 
 def _pick_water(scene, objects, name, findings):

@@ -30,7 +30,7 @@ MAX_AMBIENT = 1e30  # W/m²: K_a + E must stay within float32 (3.4e38) on the GP
 BACKENDS = ("auto", "cpu", "gpu")
 INTEGRATIONS = ("exact", "points")
 NORMALS = ("auto", "mesh", "split", "cubic")
-PASSES = ("irradiance", "shaded")
+PASSES = ("irradiance", "shaded", "shafts")
 CULLING = ("hierarchical", "flat", "none")
 CYCLES_CHOICES = ("auto", "mnee", "path", "both", "none")
 REFERENCE_SURFACES = ("flat", "smooth")
@@ -131,6 +131,15 @@ FIELDS = (
        panel={"name": "Shadow Culling S_min", "subtype": "FACTOR",
               "description": "Hierarchical shadow culling: drop the beams of water regions shadowed more than "
                              f"this fraction (1: never; the paper's default {S_MIN})"}),
+    _f("energy_cull", "float", 0.0, "leave out the dimmest beams holding at most this fraction of the frame's light "
+       "(0: none; the flux left out is recorded, and bounds the images' rel-L1)", metavar="FRACTION", low=0.0,
+       high=0.5, pixels=True),
+    _f("absorption", "rgb", None, "the water's absorption σ_a in 1/m, one value or R,G,B (default: its material's "
+       "volume, else 0: clear; pure water ≈ 0.45,0.07,0.02)", metavar="R,G,B", allow_none=True, stage="draw"),
+    _f("scattering", "rgb", None, "the water's scattering σ_s in 1/m, one value or R,G,B: light shafts in renders, "
+       "dimmer caustics (default: its material's volume, else 0)", metavar="R,G,B", allow_none=True, stage="draw"),
+    _f("anisotropy", "float", None, "Henyey–Greenstein g of the scattering, in (-1, 1) (default: its material's, "
+       "else 0: isotropic; water ≈ 0.8–0.9)", metavar="G", low=-1.0, high=1.0, allow_none=True, stage="draw"),
     _f("force", "force", (), "run planner stages even where they change nothing: " + ", ".join(FORCEABLE)
        + ", or all", metavar="STAGE,…"),
     _f("explain", "bool", False, "print each frame's plan (what ran, what was left out and why)", stage="job"),
@@ -184,7 +193,8 @@ FIELDS = (
     _f("frame", "int", REQUIRED, "the frame to render", commands=("render",), metavar="F", stage="render"),
     _f("out", "str", REQUIRED, "the OpenEXR file to write", commands=("render",), metavar="FILE.exr",
        stage="output"),
-    _f("render_pass", "choice", "irradiance", "irradiance (W/m²) or shaded (R·(K_a + E)/π)", commands=("render",),
+    _f("render_pass", "choice", "irradiance", "irradiance (W/m²), shaded (R·(K_a + E)/π through the water, plus "
+       "its light shafts) or shafts (the in-scattered radiance alone, W·m⁻²·sr⁻¹)", commands=("render",),
        flag="--pass", choices=PASSES, label="pass", stage="render"),
     _f("width", "int", None, "image width in pixels (default: the scene's render size)", commands=("render",),
        metavar="W", low=1, high=MAX_TEXTURE_SIZE, allow_none=True, stage="render"),
@@ -287,6 +297,10 @@ def check_field(row, value):
     elif row.kind == "bool":
         if not isinstance(value, bool):
             raise CausticInputError(f"{what} must be true or false, got {value!r}")
+    elif row.kind == "rgb":
+        if not (isinstance(value, (list, tuple)) and len(value) in (1, 3)
+                and all(_is_number(v) and math.isfinite(v) and v >= 0.0 for v in value)):
+            raise CausticInputError(f"{what} must be one or three finite numbers ≥ 0 (1/m), got {value!r}")
     elif row.kind == "names":
         if not (isinstance(value, (list, tuple)) and all(isinstance(n, str) and n for n in value)):
             raise CausticInputError(f"{what} must be a list of object names, got {value!r}")
@@ -346,13 +360,21 @@ def _frames_arg(text):
     return text
 
 
+def _rgb_arg(text):
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected one number or R,G,B, got {text!r}") from None
+
+
 def _path_arg(text):
     if not text.strip():
         raise argparse.ArgumentTypeError("must name a path, not an empty string")
     return text
 
 
-_TYPES = {"int": int, "float": float, "refine": _refine_arg, "force": _force_arg, "frames": _frames_arg}
+_TYPES = {"int": int, "float": float, "refine": _refine_arg, "force": _force_arg, "frames": _frames_arg,
+          "rgb": _rgb_arg}
 
 
 def add_arguments(parser, command):
@@ -430,6 +452,8 @@ def to_argv(settings, skip=()):
             argv += [row.flag, frame_spec(value)]
         elif row.kind == "force":
             argv += [row.flag, ",".join(value)]
+        elif row.kind == "rgb":
+            argv += [row.flag, ",".join(repr(float(v)) for v in value)]
         elif row.kind == "float":
             argv += [row.flag, repr(float(value))]
         else:

@@ -62,6 +62,7 @@ class FrameState:
     passes: dict = field(default_factory=dict)
     mesh: object = None
     reflected: object = None  # the ``FrameState`` of the light the water reflects (``core.reflection``), or None
+    medium: object = None  # ``core.medium.Medium`` the refracted light crosses (None: clear water)
     timing: dict = field(default_factory=dict)
     planner: object = field(default=None, repr=False, compare=False)
     gpu: object = field(default=None, repr=False, compare=False)

@@ -21,7 +21,7 @@ forced on (``FORCEABLE``, ``--force``), so a skip can always be checked against 
 
 import numpy as np
 
-FORCEABLE = ("reuse", "unreached", "unlit", "light_visibility", "underwater", "mode")
+FORCEABLE = ("reuse", "unreached", "unlit", "light_visibility", "underwater", "mode", "shadow_cull")
 MODE_TOLERANCE = 1e-3  # relative bound on |E_intensity − E_vector| / E for mode auto to pick intensity
 
 
