@@ -1,6 +1,8 @@
 """Caustic Volumes: refractive water caustics for Blender (extension entry point)."""
 
-from .addon import cli, handlers, props, ui, viewport
+from .addon.commands import cli
+from .addon.ui import handlers, props, viewport
+from .addon.ui import panels as ui
 from .operators import bake, materials, preview, report, scene_setup
 
 # Registered in this order, unregistered in reverse.

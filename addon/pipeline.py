@@ -14,17 +14,17 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .core.candidates import float32_pad, points_box
-from .core.cpu_irradiance import irradiance_at_points, resolve_irradiance
-from .core.diagnosis import check_beam_range, frame_warnings
-from .core.footprints import integrate_texels
+from .blender.scene import Roles, read_scene, resolve_roles, scene_ior
+from .blender.settings import BAND_SAMPLES, check_scene_settings
 from .core.frame_state import FrameOptions, build_frame_state
-from .core.medium import CLEAR, check_medium, integrate_texels_absorbed, medium_warnings
-from .core.projector import projector_receiver
-from .core.reflection import reflected_frame_state, reflections_plan
-from .core.uv_raster import average_subsamples, rasterize_uv
-from .scene import Roles, read_scene, resolve_roles, scene_ior
-from .settings import BAND_SAMPLES, check_scene_settings
+from .core.light.reflection import reflected_frame_state, reflections_plan
+from .core.planning.diagnosis import check_beam_range, frame_warnings
+from .core.receivers.candidates import float32_pad, points_box
+from .core.receivers.cpu_irradiance import irradiance_at_points, resolve_irradiance
+from .core.receivers.footprints import integrate_texels
+from .core.receivers.projector import projector_receiver
+from .core.receivers.uv_raster import average_subsamples, rasterize_uv
+from .core.water.medium import CLEAR, check_medium, integrate_texels_absorbed, medium_warnings
 
 
 @dataclass

@@ -30,7 +30,7 @@ from test_footprints import ISSUE_EXTENT, ISSUE_FIELD, ISSUE_TO_LIGHT, floor  # 
 from addon.core.frame_state import FrameOptions, build_frame_state  # noqa: E402
 from addon.core.mesh import vertex_normals  # noqa: E402
 from addon.core.scene_data import ReceiverMesh, SceneData, WaterMesh  # noqa: E402
-from addon.core.water_space import WaterSpace  # noqa: E402
+from addon.core.water.water_space import WaterSpace  # noqa: E402
 from addon.pipeline import draw_uv  # noqa: E402
 from helpers import IOR, rel_l1, sun  # noqa: E402
 from reference.height_fields import WaveField, grid_mesh  # noqa: E402

@@ -32,9 +32,9 @@ def worker(root, frames, grid, resolution):
     sys.path[:0] = [root, os.path.join(root, "tests"), os.path.join(root, "bench")]
     from accuracy_scenes import SCENES, scene_data
 
-    from addon.bake import bake_frame
+    from addon.blender.settings import BakeSettings
+    from addon.commands.bake import bake_frame
     from addon.core.frame_state import FrameOptions, build_frame_state
-    from addon.settings import BakeSettings
     from reference.height_fields import WaveField
 
     field = SCENES["issue"]

@@ -23,9 +23,9 @@ for _path in (REPO, os.path.join(REPO, "tests")):
 
 import numpy as np  # noqa: E402
 
-from addon.core.beams import build_beams  # noqa: E402
-from addon.core.hierarchy import BeamHierarchy, frustum_planes, look_at_matrix, perspective_matrix  # noqa: E402
-from addon.core.lights import Light  # noqa: E402
+from addon.core.light.beams import build_beams  # noqa: E402
+from addon.core.light.hierarchy import BeamHierarchy, frustum_planes, look_at_matrix, perspective_matrix  # noqa: E402
+from addon.core.light.lights import Light  # noqa: E402
 from addon.core.mesh import vertex_normals  # noqa: E402
 from reference.height_fields import WaveField, grid_mesh  # noqa: E402
 

@@ -34,10 +34,10 @@ sys.path[:0] = [REPO, os.path.join(REPO, "tests")]
 import numpy as np  # noqa: E402
 from test_refine import TAN_REFRACTED, bench_waves, exact_floor_irradiance  # noqa: E402
 
-from addon.core.beams import build_beams  # noqa: E402
+from addon.core.light.beams import build_beams  # noqa: E402
 from addon.core.mesh import vertex_normals  # noqa: E402
-from addon.core.normals import smooth_normals  # noqa: E402
-from addon.core.refine import refine_mesh, refinement_selection  # noqa: E402
+from addon.core.water.normals import smooth_normals  # noqa: E402
+from addon.core.water.refine import refine_mesh, refinement_selection  # noqa: E402
 from helpers import IOR, plane_bin_average, rel_l1, sun, sun_to_light  # noqa: E402
 from reference.height_fields import grid_mesh  # noqa: E402
 from reference.photon_tracer import Plane, trace  # noqa: E402

@@ -64,8 +64,8 @@ def bench_preview(grids=(120, 200), width=1024, height=768, draws=8):
     import bpy
     import pool_scene
 
-    from addon import props, viewport
     from addon.gpu_backend import gpu_status, resources
+    from addon.ui import props, viewport
 
     ok, renderer_name = gpu_status()
     if not ok:
@@ -157,7 +157,7 @@ def bench_preview(grids=(120, 200), width=1024, height=768, draws=8):
 
 
 def stats_uv_resolution(scene):
-    from addon.viewport import PreviewOptions
+    from addon.ui.viewport import PreviewOptions
 
     return PreviewOptions.from_scene(scene).uv_resolution
 

@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 from accuracy_scenes import scene_data  # noqa: E402
 from test_footprints import ISSUE_EXTENT, ISSUE_FIELD, ISSUE_TO_LIGHT, floor, quad_receiver  # noqa: E402
 
-from addon.core.footprints import integrate_texels  # noqa: E402
 from addon.core.frame_state import FrameOptions, build_frame_state  # noqa: E402
+from addon.core.receivers.footprints import integrate_texels  # noqa: E402
 from helpers import IOR, field_beams, rel_l1, sun, sun_to_light  # noqa: E402
 from reference.height_fields import WaveField  # noqa: E402
 from reference.photon_tracer import Plane, fresnel_transmittance, snell_refract, trace  # noqa: E402

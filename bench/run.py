@@ -50,8 +50,8 @@ def pool_setup(grid):
     """The demo pool at ``grid``² water as a scene and its ``pipeline.SceneSetup``."""
     import pool_scene
 
+    from addon.blender.settings import SceneSettings
     from addon.pipeline import setup
-    from addon.settings import SceneSettings
 
     scene = pool_scene.build(grid)
     return scene, setup(scene, SceneSettings(ior=1.333))
@@ -60,9 +60,9 @@ def pool_setup(grid):
 def bench_bake(frames, resolution, grids=(120, 160, 200)):
     import bpy
 
-    from addon.bake import bake_frame
+    from addon.blender.settings import BakeSettings
+    from addon.commands.bake import bake_frame
     from addon.pipeline import frame_restored, prepare_frame
-    from addon.settings import BakeSettings
 
     print(f"\nCPU bake, demo pool scene, {resolution}² texels per receiver, {frames} frame(s) each, vector mode")
     print(f"{'water':>8} {'beams':>7} {'texels':>8} {'prepare':>7} {'raster':>7} {'irrad.':>7} "
@@ -90,13 +90,13 @@ def bench_gpu(frames, grids=(120, 160, 200), width=1024, height=768):
     """GPU camera render (the paper's Table 2 settings) against the CPU at the same pixels."""
     import bpy
 
-    from addon.bake import bake_frame
-    from addon.core.cpu_irradiance import irradiance_at_points
+    from addon.blender.settings import BakeSettings
+    from addon.commands.bake import bake_frame
+    from addon.commands.render import camera_view, water_space_view
+    from addon.core.receivers.cpu_irradiance import irradiance_at_points
     from addon.gpu_backend import gpu_status
     from addon.gpu_backend.screen import ScreenRenderer
     from addon.pipeline import frame_restored, prepare_frame
-    from addon.render_view import camera_view, water_space_view
-    from addon.settings import BakeSettings
 
     ok, renderer = gpu_status()
     if not ok:
@@ -148,10 +148,10 @@ def bench_redraw(grids=(120, 200), width=1024, height=768, repeats=5):
     beams and hierarchy, upload, every pass, readback), as a viewport redraws."""
     import bpy
 
+    from addon.commands.render import camera_view, water_space_view
     from addon.gpu_backend import gpu_status
     from addon.gpu_backend.screen import ScreenRenderer
     from addon.pipeline import frame_restored, prepare_frame
-    from addon.render_view import camera_view, water_space_view
 
     ok, renderer = gpu_status()
     if not ok:

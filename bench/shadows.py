@@ -46,7 +46,7 @@ def shadowed_view(every, shadowed, boardless, width, height):
     the beams the board's shadow removes (in ``every``, the state with shadows off, present in
     ``boardless`` (shadows on, no board: the walls' shadows) and not in ``shadowed``), its long
     side across the picture's width (about a third of the picture is the board's shadow)."""
-    from addon.core.hierarchy import look_at_matrix, perspective_matrix
+    from addon.core.light.hierarchy import look_at_matrix, perspective_matrix
     from addon.gpu_backend.screen import View
 
     key = np.array([1, 1 << 21, 1 << 42])
@@ -65,8 +65,8 @@ def shadowed_view(every, shadowed, boardless, width, height):
 
 def pass_times(data, options, repeats):
     """Seconds of the frame build and of its shadow passes alone, on one frame's ``SceneData``."""
-    from addon.core import shadows
     from addon.core.frame_state import build_frame_state, shadow_cull_decision
+    from addon.core.occlusion import shadows
 
     build, state = best_of(repeats, lambda: build_frame_state(data, options, 1))
     casters = list(data.occluders) + list(data.receivers)
@@ -101,11 +101,11 @@ def bench_shadows(grids=(120, 160, 200), width=1024, height=768, repeats=5, out=
     import bpy
     import pool_scene
 
+    from addon.blender.settings import SceneSettings
+    from addon.commands.render import camera_view, shadow_report, water_space_view
     from addon.core.frame_state import FrameOptions
     from addon.gpu_backend import gpu_status
     from addon.pipeline import read_frame, setup
-    from addon.render_view import camera_view, shadow_report, water_space_view
-    from addon.settings import SceneSettings
 
     ok, renderer = gpu_status()
     out(f"\nShadowed caustics, demo pool frame 1 (examples/pool_scene.py), best of {repeats}; GPU frames on "

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/shadows_core.py [--rays 1000000] [--sizes 120 160 200] [--repeats 3]
 
-1. Ray casting (addon/core/raycast.py): build time, depth, rays/s of first_hit and any_hit
+1. Ray casting (addon/core/occlusion/raycast.py): build time, depth, rays/s of first_hit and any_hit
    for ``--rays`` rays against 10⁴ and 10⁵ triangles, in two scenes: *pool* (a tessellated
    sphere over a tessellated floor, rays from the water plane going down within ±17° of
    vertical, most of them hitting) and *soup* (random small triangles in a 2 m cube, rays in
@@ -30,11 +30,11 @@ for _path in (REPO, os.path.join(REPO, "tests")):
 
 import numpy as np  # noqa: E402
 
-from addon.core import shadows  # noqa: E402
-from addon.core.beams import build_beams  # noqa: E402
-from addon.core.hierarchy import BeamHierarchy  # noqa: E402
+from addon.core.light.beams import build_beams  # noqa: E402
+from addon.core.light.hierarchy import BeamHierarchy  # noqa: E402
 from addon.core.mesh import vertex_normals  # noqa: E402
-from addon.core.raycast import TriangleBVH  # noqa: E402
+from addon.core.occlusion import shadows  # noqa: E402
+from addon.core.occlusion.raycast import TriangleBVH  # noqa: E402
 from addon.core.scene_data import OccluderMesh, WaterMesh  # noqa: E402
 from bench.hierarchy import IOR, POOL_DEPTH, POOL_HALF, WALL_TOP, best_of, pool_mesh, sun_light  # noqa: E402
 

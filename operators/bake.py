@@ -20,7 +20,7 @@ def _log(line):
 
 def bake_settings(operator, context):
     """``BakeSettings`` from the scene's Caustics panel, or None after reporting why not."""
-    from ..addon.settings import bake_settings_from_scene
+    from ..addon.blender.settings import bake_settings_from_scene
 
     scene = context.scene
     props = scene.caustic_volumes
@@ -38,7 +38,7 @@ class ModalBake:
     None while running, else ``FINISHED``, ``CANCELLED`` or ``FAILED``; ``message`` the result."""
 
     def __init__(self, context, settings):
-        from ..addon.bake import BakeJob
+        from ..addon.commands.bake import BakeJob
 
         self.job = BakeJob(context, settings, log=_log).start()  # raises CausticInputError
         self.outcome = None
@@ -127,7 +127,7 @@ class CAUSTICS_OT_bake(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from ..addon.bake import bake
+        from ..addon.commands.bake import bake
 
         settings = bake_settings(self, context)
         if settings is None:

@@ -1,5 +1,5 @@
 """CAUSTICS_OT_link_bakes / CAUSTICS_OT_unlink_bakes: add the bake in the scene's output folder to
-its receivers' materials, or take it out again (``addon.materials``)."""
+its receivers' materials, or take it out again (``addon.blender.materials``)."""
 
 import bpy
 
@@ -27,7 +27,7 @@ class CAUSTICS_OT_link_bakes(bpy.types.Operator):
         return has_caustics_scene(cls, context)
 
     def execute(self, context):
-        from ..addon.materials import link_bakes
+        from ..addon.blender.materials import link_bakes
 
         folder = context.scene.caustic_volumes.output_dir
         if folder.startswith("//") and not bpy.data.filepath:
@@ -58,7 +58,7 @@ class CAUSTICS_OT_unlink_bakes(bpy.types.Operator):
         return has_caustics_scene(cls, context)
 
     def execute(self, context):
-        from ..addon.materials import unlink_bakes
+        from ..addon.blender.materials import unlink_bakes
 
         self.report({"INFO"}, f"Removed the bakes from {len(unlink_bakes(context.scene))} material(s)")
         return {"FINISHED"}

@@ -27,7 +27,7 @@ class CAUSTICS_OT_preview(bpy.types.Operator):
         return has_caustics_scene(cls, context)
 
     def execute(self, context):
-        from ..addon import viewport
+        from ..addon.ui import viewport
 
         running = viewport.controller.active_for(context.scene)
         start = {"START": True, "STOP": False, "TOGGLE": not running}[self.action]
@@ -67,7 +67,7 @@ class CAUSTICS_OT_preview_snapshot(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        from ..addon import viewport
+        from ..addon.ui import viewport
 
         path = bpy.path.abspath(self.filepath)
         if self.filepath.startswith("//") and not bpy.data.filepath:

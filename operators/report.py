@@ -5,7 +5,7 @@ The file is saved as a copy to a temporary .blend first (the user's file and its
 left as they are), the command runs as ``blender --command caustic_volumes report COPY --out DIR
 --budget S --resolution PX --frame F`` (``CAUSTIC_VOLUMES_BLENDER`` names the Blender to run, else
 this one: ``bpy.app.binary_path``), its output goes to DIR/report.log, and the panel reads the
-lines of DIR/report.json (``addon.report.summary_lines``) from the window manager's
+lines of DIR/report.json (``addon.commands.report.summary_lines``) from the window manager's
 ``caustic_volumes_report``.
 """
 
@@ -60,7 +60,7 @@ def poll_report(window_manager=None):
     """Check the background report; when it has ended, put its lines (or its error) into the window
     manager's ``caustic_volumes_report``. Returns the seconds until the next check, None when done
     (the ``bpy.app.timers`` contract)."""
-    from ..addon.report import summary_lines
+    from ..addon.commands.report import summary_lines
 
     state = (window_manager or bpy.context.window_manager).caustic_volumes_report
     process = ReportProcess.process

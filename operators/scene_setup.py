@@ -7,7 +7,7 @@ from .common import has_caustics_scene
 
 
 def _detect(scene):
-    from ..addon.scene_check import assign_roles, check_scene, store_findings
+    from ..addon.ui.auto_detect import assign_roles, check_scene, store_findings
 
     check = check_scene(scene)
     changed = assign_roles(scene, check)

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from addon.core.beams import build_beams
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.lights import Light
+from addon.core.light.beams import build_beams
+from addon.core.light.lights import Light
 from addon.core.mesh import vertex_normals
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from reference.height_fields import grid_mesh
 
 IOR = 1.333

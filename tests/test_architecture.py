@@ -86,3 +86,28 @@ def test_the_core_imports_only_the_core():
     outside = {(m, t) for m, targets in graph.items() if m.startswith("addon.core")
                for t in targets if not t.startswith("addon.core")}
     assert outside == set()
+
+
+LAYERS = (  # each layer may import its own and the ones before it, nothing after
+    ("addon.core",),
+    ("addon.gpu_backend", "addon.blender"),
+    ("addon.pipeline",),
+    ("addon.commands",),
+    ("addon.ui",),
+    ("operators", "addon"),
+)
+
+
+def layer_of(module):
+    for rank, prefixes in enumerate(LAYERS):
+        if any(module == p or module.startswith(p + ".") for p in prefixes):
+            return rank
+    raise AssertionError(f"{module} is in no layer")
+
+
+def test_no_module_imports_from_a_layer_above_it():
+    """core → gpu_backend and blender → pipeline → commands → ui → operators (the one path reads
+    top-down: docs/architecture.md)."""
+    graph = import_graph()
+    upward = sorted((m, t) for m, targets in graph.items() for t in targets if layer_of(t) > layer_of(m))
+    assert upward == []

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from test_optics import fresnel_angles
 
-from addon.core.cpu_irradiance import irradiance_at_points
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from helpers import IOR, field_beams, sun, sun_to_light
 from reference.height_fields import WaveField
 
@@ -65,7 +65,7 @@ def test_point_light_under_flat_water():
     Straight under the lamp, rays at small angle θ land at R = θ·(h + D/η), so the
     irradiance there is I·T(0)/(h + D/η)², I = P/(4π) (paraxial optics, independent of
     the beams); the beams on a fine mesh agree within 0.5%."""
-    from addon.core.lights import Light
+    from addon.core.light.lights import Light
 
     power, h, depth = 100.0, 1.0, 1.5
     lamp = Light("POINT", np.ones(3), power, position=np.array([0.0, 0.0, h]))
@@ -80,7 +80,7 @@ def test_point_light_under_flat_water():
 def test_spot_light_is_dark_outside_its_cone():
     """A spot pointing straight down with a 40° cone lights the floor under it like a point
     lamp of the same power, and nothing where the refracted cone cannot reach."""
-    from addon.core.lights import Light
+    from addon.core.light.lights import Light
 
     spot = Light("SPOT", np.ones(3), 100.0, direction=np.array([0.0, 0.0, -1.0]),
                  position=np.array([0.0, 0.0, 1.0]), spot_size=np.radians(40.0), spot_blend=0.0)

@@ -8,7 +8,7 @@ is the mesh's discretisation error, which must shrink as the mesh is refined.
 import numpy as np
 import pytest
 
-from addon.core.cpu_irradiance import irradiance_at_points
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from helpers import IOR, field_beams, plane_bin_average, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 from reference.photon_tracer import Plane, trace

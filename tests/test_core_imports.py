@@ -23,7 +23,7 @@ def _absolute_imports(path):
 
 
 def test_every_core_module_imports_only_numpy_and_the_standard_library():
-    modules = sorted(CORE.glob("*.py"))
+    modules = sorted(CORE.rglob("*.py"))
     assert len(modules) >= 10
     for path in modules:
         names = _absolute_imports(path)
@@ -32,7 +32,8 @@ def test_every_core_module_imports_only_numpy_and_the_standard_library():
 
 def test_core_imports_where_blender_is_unavailable():
     """Import every core module with the Blender modules blocked (``sys.modules[name] = None``)."""
-    names = [p.stem for p in sorted(CORE.glob("*.py")) if p.stem != "__init__"]
+    names = [".".join(p.relative_to(CORE).with_suffix("").parts) for p in sorted(CORE.rglob("*.py"))
+             if p.stem != "__init__"]
     code = ("import sys\n"
             f"for name in {BLENDER!r}: sys.modules[name] = None\n"
             f"sys.path.insert(0, {str(CORE.parent.parent)!r})\n"

@@ -182,8 +182,8 @@ def test_bad_jobs_are_refused(settings, message):
 def test_bake_arguments_parse_with_the_bake_command():
     """Each task's arguments after --command are valid for the extension's own `bake` parser, and
     the frames they name are those of the job."""
-    from addon.cli import build_parser
-    from addon.settings import parse_frame_spec
+    from addon.blender.settings import parse_frame_spec
+    from addon.commands.cli import build_parser
 
     tasks = compile_job({"frames": "1-9", "chunk_size": 4, "bake_output": OUT, "blendfile": BLENDFILE,
                          "ior": 1.34, "receivers": "A,B", "previews": False, "scene": "Shot 2"})["tasks"]

@@ -1,4 +1,4 @@
-"""Box-filtered texel integration (addon/core/footprints.py) against real references:
+"""Box-filtered texel integration (addon/core/receivers/footprints.py) against real references:
 flat water's analytic floor, beams built by hand with known footprints, energy
 conservation on focusing water, and the independent photon tracer (tests/reference)."""
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from test_polygon_coverage import reference_coverage
 
-from addon.core.beams import BeamSet
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.footprints import MIN_FACING, integrate_texels
-from addon.core.uv_raster import rasterize_uv
+from addon.core.light.beams import BeamSet
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
+from addon.core.receivers.footprints import MIN_FACING, integrate_texels
+from addon.core.receivers.uv_raster import rasterize_uv
 from helpers import IOR, field_beams, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 from reference.photon_tracer import Plane, fresnel_transmittance, snell_refract, trace

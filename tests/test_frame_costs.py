@@ -12,7 +12,7 @@ from test_footprints import ISSUE_EXTENT, ISSUE_FIELD, ISSUE_TO_LIGHT, floor
 from addon.core.frame_state import STAGES, FrameOptions, build_frame_state
 from addon.core.mesh import vertex_normals
 from addon.core.scene_data import ReceiverMesh, SceneData, WaterMesh
-from addon.core.water_space import WaterSpace
+from addon.core.water.water_space import WaterSpace
 from addon.pipeline import draw_uv
 from helpers import IOR, rel_l1, sun
 from reference.height_fields import grid_mesh

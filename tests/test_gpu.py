@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from test_beams_vs_photons import BOUNDS, EXTENT, FIELD, FLOOR, TO_LIGHT
 
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.hierarchy import look_at_matrix, perspective_matrix
+from addon.core.light.hierarchy import look_at_matrix, perspective_matrix
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from helpers import IOR, field_beams, plane_bin_average, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 from reference.photon_tracer import Plane, trace
@@ -131,8 +131,8 @@ def test_vertical_wall_vector_mode_matches_photons(gpu_backend, backend):
 def test_uv_gbuffer_matches_the_cpu_rasteriser(gpu_backend):
     """The GPU's UV-space G-buffer shows the same texels as ``core.uv_raster`` (up to texels
     whose centre lies on a triangle edge) with the same surface points and normals."""
+    from addon.core.receivers.uv_raster import rasterize_uv
     from addon.core.scene_data import ReceiverMesh
-    from addon.core.uv_raster import rasterize_uv
     from addon.gpu_backend.uv_gbuffer import texel_samples_gpu
 
     # A curved wall (a quarter cylinder, r = 1 m, 1 m tall) unwrapped without overlaps.

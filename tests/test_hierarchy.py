@@ -1,4 +1,4 @@
-"""Hierarchical light volumes (addon/core/hierarchy.py) against their definitions.
+"""Hierarchical light volumes (addon/core/light/hierarchy.py) against their definitions.
 
 References: the beams' own cross-sections (``BeamSet.cross_section``) for containment, a
 brute-force per-beam test on sampled points of each beam's lit region for conservativeness,
@@ -10,9 +10,8 @@ the flat (per-beam) mode for the hierarchical one, and the CPU evaluator
 import numpy as np
 import pytest
 
-from addon.core.beams import BeamSet, build_beams
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.hierarchy import (
+from addon.core.light.beams import BeamSet, build_beams
+from addon.core.light.hierarchy import (
     BHX,
     BHY,
     BLX,
@@ -29,6 +28,7 @@ from addon.core.hierarchy import (
     perspective_matrix,
 )
 from addon.core.mesh import vertex_normals
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from bench.hierarchy import demo_boxes, paper_views, pool_beams, pool_mesh, view_matrix
 from helpers import IOR, sun, sun_to_light
 from reference.height_fields import WaveField, grid_mesh

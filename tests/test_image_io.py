@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from addon.core import image_io
+from addon.core.io import image_io
 
 
 @pytest.mark.blender

@@ -138,8 +138,8 @@ def test_receiver_named_like_the_report_is_refused_before_the_first_frame(scenes
 
 def test_folder_names_are_safe_and_clashes_found():
     """Pure: hostile names map to safe folders; clashes (case, Unicode form) and reserved names raise."""
+    from addon.blender.settings import folder_name, receiver_folders
     from addon.core.errors import CausticInputError
-    from addon.settings import folder_name, receiver_folders
 
     assert [folder_name(n) for n in ("..", ".", " .x. ", "a/b", "c\\d", "e:f", "tab\there", "é", "")] == [
         "__", "_", "__x__", "a_b", "c_d", "e_f", "tab_here", "é", "_"]
@@ -170,11 +170,11 @@ def test_render_with_a_light_too_strong_for_float32_names_it(scenes, tmp_path):
 def _overlapping_state(strength, copies=10, receivers=("Floor",)):
     """A frame state from arrays: flat water (2 triangles, sun at 30°) whose beams are each
     repeated ``copies`` times, over a 1 m² floor 1 m down (UVs 0–1)."""
-    from addon.core.beams import build_beams
     from addon.core.frame_state import FrameState
-    from addon.core.lights import Light
+    from addon.core.light.beams import build_beams
+    from addon.core.light.lights import Light
     from addon.core.scene_data import ReceiverMesh, SceneData, WaterMesh
-    from addon.core.water_space import WaterSpace
+    from addon.core.water.water_space import WaterSpace
 
     light = Light("SUN", np.ones(3), strength, direction=np.array([-math.sin(SUN_TILT), 0.0, -math.cos(SUN_TILT)]))
     vertices = np.array([[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0]], dtype=float)
@@ -197,9 +197,9 @@ def test_irradiance_beyond_float32_after_the_cast_names_the_light(tmp_path, back
     """50 overlapping beams of 0.85e37 W/m² each (each fits float32): their sum, 4.2e38, fits
     float64 but not float32 (on the GPU its float32 sums overflow): ``CausticInputError`` naming
     the light, no EXR written; at 1e36 the same bake succeeds."""
-    from addon.bake import bake_frame
+    from addon.blender.settings import BakeSettings
+    from addon.commands.bake import bake_frame
     from addon.core.errors import CausticInputError
-    from addon.settings import BakeSettings
 
     state = _overlapping_state(1e37, copies=50)
     settings = BakeSettings(frames=(4,), out_dir=str(tmp_path), resolution=8)
@@ -213,7 +213,7 @@ def test_irradiance_beyond_float32_after_the_cast_names_the_light(tmp_path, back
 # --- memory: any accepted setting runs in bounded memory, or is refused up front ---
 
 def test_settings_beyond_the_machines_memory_are_refused_up_front(tmp_path, monkeypatch):
-    from addon import settings as settings_module
+    from addon.blender import settings as settings_module
     from addon.core.errors import CausticInputError
 
     big = settings_module.BakeSettings(frames=(1,), out_dir=str(tmp_path), resolution=16384)
@@ -232,8 +232,8 @@ def test_banded_uv_bake_is_identical_and_its_memory_is_bounded():
     up-front check assumes (``BAND_BYTES_PER_SAMPLE``), and far below the unbanded peak."""
     import tracemalloc
 
+    from addon.blender.settings import BAND_BYTES_PER_SAMPLE
     from addon.pipeline import draw_uv
-    from addon.settings import BAND_BYTES_PER_SAMPLE
 
     state = _overlapping_state(SUN_STRENGTH, copies=1)
     small = draw_uv(state, 0, 64, 3, integration="points", band_samples=1000)
@@ -372,8 +372,8 @@ def test_object_names_with_newlines_stay_on_one_line(scenes, tmp_path):
 def test_bake_frame_records_each_file_as_soon_as_it_is_written(tmp_path, monkeypatch, extension):
     """A write failing at the second receiver: the ``written`` list passed in (what the bake loop
     records for a failed frame) names exactly the files in place."""
-    from addon import bake as bake_module
-    from addon.settings import BakeSettings
+    from addon.blender.settings import BakeSettings
+    from addon.commands import bake as bake_module
 
     state = _overlapping_state(2.0, copies=1, receivers=("Floor", "Wall"))
     writes = []

@@ -1,4 +1,4 @@
-"""Bakes in materials (``link`` / ``unlink``, ``addon/materials.py``) on the demo pool.
+"""Bakes in materials (``link`` / ``unlink``, ``addon/blender/materials.py``) on the demo pool.
 
 The pool (``examples/pool_scene.py``) is baked on the CPU (64², frames 1-2) and linked with the
 ``link`` command; the tests read the saved file back, link it a second time, render it with
@@ -229,7 +229,7 @@ def test_existing_materials_are_kept_and_restored(pool):
     material, a Diffuse BSDF's colour is the albedo; unlink restores every link, slot and material."""
     import bpy
 
-    from addon.materials import link_bakes, unlink_bakes
+    from addon.blender.materials import link_bakes, unlink_bakes
 
     scene_path, bake_dir, _linked, _ = pool
     scene = open_file(scene_path)

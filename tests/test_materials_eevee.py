@@ -1,4 +1,4 @@
-"""Bakes linked into materials render in EEVEE as in Cycles (``link``, ``addon/materials.py``).
+"""Bakes linked into materials render in EEVEE as in Cycles (``link``, ``addon/blender/materials.py``).
 
 The demo pool is baked (CPU, 64², frames 1-2) and linked by the ``link`` command (the ``pool``
 fixture of ``test_materials.py``); EEVEE renders the floor alone (every other object and the sun

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.cpu_irradiance import irradiance_at_points
 from addon.core.errors import CausticInputError
-from addon.core.medium import (
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
+from addon.core.water.medium import (
     CLEAR,
     PURE_WATER_ABSORPTION,
     check_medium,

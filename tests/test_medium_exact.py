@@ -7,9 +7,9 @@ import math
 import numpy as np
 from test_footprints import floor, quad_receiver
 
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.footprints import integrate_texels
-from addon.core.medium import check_medium, integrate_texels_absorbed
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
+from addon.core.receivers.footprints import integrate_texels
+from addon.core.water.medium import check_medium, integrate_texels_absorbed
 from helpers import IOR, field_beams, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 

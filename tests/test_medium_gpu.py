@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.medium import check_medium
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
+from addon.core.water.medium import check_medium
 from helpers import IOR, field_beams, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 
@@ -66,8 +66,8 @@ def test_gpu_gather_absorption_with_underwater_shadows(gather):
     per-channel irradiance against the CPU kernel with ``blocked_below`` and the medium, rel-L1 ≤ 1%."""
     from test_gpu import sphere_receiver
 
-    from addon.core import shadows
     from addon.core.frame_state import FrameState
+    from addon.core.occlusion import shadows
     from addon.core.scene_data import ReceiverMesh
 
     beams = field_beams(WaveField([0.02], [9.0], [3.0]), (-1.0, 1.0, -1.0, 1.0), 30, sun(sun_to_light(20.0)))
@@ -110,7 +110,7 @@ def quad(name, corners, normal):
 
 def ortho_along_x(eye, half_width, half_height, near, far):
     """Orthographic camera at ``eye`` looking along +x (up +z): water space → clip, float64."""
-    from addon.core.hierarchy import look_at_matrix
+    from addon.core.light.hierarchy import look_at_matrix
 
     proj = np.diag([1.0 / half_width, 1.0 / half_height, -2.0 / (far - near), 1.0])
     proj[2, 3] = -(far + near) / (far - near)
@@ -144,8 +144,8 @@ def test_gpu_shafts_match_the_cpu_integral(shafts, where):
     the GPU pass against ``shaft_radiance`` on the same pixel rays (from the near plane) and G-buffer
     ends, rel-L1 ≤ 1%
     per channel (float32 against float64); finite everywhere."""
-    from addon.core.hierarchy import look_at_matrix, perspective_matrix
-    from addon.core.medium import FAR, shaft_radiance
+    from addon.core.light.hierarchy import look_at_matrix, perspective_matrix
+    from addon.core.water.medium import FAR, shaft_radiance
 
     module, screen = shafts
     field = WaveField([0.02, 0.015], [9.0, -4.0], [3.0, 9.0], [0.3, 1.1])
@@ -175,7 +175,7 @@ def bench(width=320, height=240, n=80, repeats=3, nodes=4):
     ``.venv/bin/python -c "import sys; sys.path[:0] = ['.', 'tests']; import bpy, gpu; gpu.init();
     import test_medium_gpu as t; t.bench()"``."""
     from addon.core.frame_state import FrameState
-    from addon.core.hierarchy import look_at_matrix, perspective_matrix
+    from addon.core.light.hierarchy import look_at_matrix, perspective_matrix
     from addon.gpu_backend import require_gpu, screen, shafts
 
     require_gpu()
@@ -207,10 +207,10 @@ def test_gpu_shafts_with_underwater_shadows_match_the_cpu(shafts):
     takes light out (less than without shadows)."""
     from test_gpu import sphere_receiver
 
-    from addon.core import shadows
     from addon.core.frame_state import FrameState
-    from addon.core.hierarchy import look_at_matrix, perspective_matrix
-    from addon.core.medium import FAR, shaft_radiance
+    from addon.core.light.hierarchy import look_at_matrix, perspective_matrix
+    from addon.core.occlusion import shadows
+    from addon.core.water.medium import FAR, shaft_radiance
 
     module, screen = shafts
     beams = field_beams(WaveField([0.02], [9.0], [3.0]), (-1.0, 1.0, -1.0, 1.0), 30, sun(sun_to_light(20.0)))

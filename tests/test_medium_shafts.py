@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.medium import CLEAR, check_medium, henyey_greenstein, shaft_radiance, view_transmittance
+from addon.core.water.medium import CLEAR, check_medium, henyey_greenstein, shaft_radiance, view_transmittance
 from helpers import IOR, field_beams, sun, sun_to_light
 from reference.height_fields import WaveField
 from reference.photon_tracer import fresnel_transmittance

@@ -1,4 +1,4 @@
-"""Vertex normals from local polynomial fits (addon/core/normals.py) against exact normals.
+"""Vertex normals from local polynomial fits (addon/core/water/normals.py) against exact normals.
 
 References: the analytic normals of ``reference.height_fields.WaveField`` (sampled meshes:
 regular grids and irregular triangulations), planes, paraboloids and cubic height fields
@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from addon.core.mesh import vertex_normals
-from addon.core.normals import METHODS, estimate_normals, smooth_normals, vertex_normals_from_corners, vertex_rings
+from addon.core.water.normals import (
+    METHODS,
+    estimate_normals,
+    smooth_normals,
+    vertex_normals_from_corners,
+    vertex_rings,
+)
 from reference.height_fields import WaveField, grid_mesh
 
 # The benchmark's water (bench/normals_refine.py): two crossing waves, 3 and 2 cm high, 0.7 and 0.45 m long.
@@ -308,7 +314,7 @@ def test_topology_cache_reuses_and_is_invalidated():
     their own tangent frames each frame) too. The fits themselves differ from a direct solve of
     each system only by rounding: cubic and quadric are exact on cubic and quadratic fields
     (``test_cubic_exact_on_cubic_height_fields``, ``test_exact_on_planes_and_paraboloids``)."""
-    from addon.core.normals import TopologyCache
+    from addon.core.water.normals import TopologyCache
 
     vertices, triangles = irregular_mesh(FIELD, (-0.5, 0.5, -0.5, 0.5), 30)
     cache = TopologyCache()
@@ -357,7 +363,7 @@ def test_topology_cache_reuses_and_is_invalidated():
 def test_topology_cache_over_its_memory_budget_fits_per_frame(monkeypatch):
     """A water whose stencils would exceed ``STENCIL_CACHE_BYTES`` keeps only its rings cached and
     fits per frame (bounded chunks): the same normals, bit for bit."""
-    from addon.core import normals as module
+    from addon.core.water import normals as module
 
     vertices, triangles = irregular_mesh(FIELD, (-0.5, 0.5, -0.5, 0.5), 20)
     base = vertex_normals(vertices, triangles)

@@ -1,9 +1,9 @@
-"""Snell and Fresnel of ``addon.core.optics`` against closed forms in angles."""
+"""Snell and Fresnel of ``addon.core.light.optics`` against closed forms in angles."""
 
 import numpy as np
 import pytest
 
-from addon.core.optics import refract_into_water
+from addon.core.light.optics import refract_into_water
 
 
 def fresnel_angles(theta_i, ior):

@@ -1,17 +1,17 @@
-"""The report's mesh photon tracer (``addon/core/photon_mesh.py``) against analytic results, the
+"""The report's mesh photon tracer (``addon/core/reference/photon_mesh.py``) against analytic results, the
 independent analytic-field tracer in ``tests/reference/`` and its own noise estimate."""
 
 import numpy as np
 import pytest
 from test_footprints import ISSUE_EXTENT, ISSUE_FIELD, ISSUE_TO_LIGHT, floor
 
-from addon.core import photon_mesh
-from addon.core.beams import build_beams
-from addon.core.footprints import integrate_texels
-from addon.core.lights import Light
-from addon.core.photon_mesh import MeshPhotonTracer, converge, noise_estimate, pn_patch, texel_patch_areas
-from addon.core.refine import refine_mesh
+from addon.core.light.beams import build_beams
+from addon.core.light.lights import Light
+from addon.core.receivers.footprints import integrate_texels
+from addon.core.reference import photon_mesh
+from addon.core.reference.photon_mesh import MeshPhotonTracer, converge, noise_estimate, pn_patch, texel_patch_areas
 from addon.core.scene_data import OccluderMesh, ReceiverMesh
+from addon.core.water.refine import refine_mesh
 from helpers import IOR, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField, grid_mesh
 from reference.occluders import Box

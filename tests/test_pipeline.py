@@ -34,7 +34,7 @@ def flat_floor_irradiance(ior=1.333):
 
 
 def test_roles_are_resolved_from_names_roles_and_auto_detection(scene):
-    from addon.scene import resolve_roles
+    from addon.blender.scene import resolve_roles
 
     roles = resolve_roles(scene)
     assert roles.water.name == "Water" and roles.light.name == "Sun"
@@ -50,7 +50,7 @@ def test_roles_are_resolved_from_names_roles_and_auto_detection(scene):
 def test_scene_reading_puts_everything_in_water_space(scene):
     import bpy
 
-    from addon.scene import read_scene, resolve_roles
+    from addon.blender.scene import read_scene, resolve_roles
 
     scene.objects["Water"].location = (1e4, -2e4, 30.0)
     scene.objects["Floor"].location = (1e4, -2e4, 29.0)
@@ -67,8 +67,8 @@ def test_prepare_builds_each_frame_once_and_reuses_the_hierarchy(scene, monkeypa
     import bpy
 
     from addon import pipeline
+    from addon.blender.settings import SceneSettings
     from addon.core import frame_state
-    from addon.settings import SceneSettings
 
     builds = []
     original = frame_state.build_beams
@@ -96,10 +96,10 @@ def test_redrawing_a_frame_state_creates_no_gpu_object_and_a_new_view_no_frame_w
     from test_gpu import look_at
 
     from addon import pipeline
-    from addon.core import hierarchy as hierarchy_module
+    from addon.blender.settings import SceneSettings
+    from addon.core.light import hierarchy as hierarchy_module
     from addon.gpu_backend import require_gpu, resources
     from addon.gpu_backend.screen import ScreenRenderer, View
-    from addon.settings import SceneSettings
 
     require_gpu()
     scene_setup = pipeline.setup(scene, SceneSettings(shadows=False))  # the board's shadow: tested elsewhere

@@ -10,12 +10,12 @@ import os
 import numpy as np
 import pytest
 
-from addon.core.cpu_irradiance import irradiance_at_points
 from addon.core.frame_state import FrameOptions, build_frame_state
 from addon.core.mesh import vertex_normals
-from addon.core.plan import MODE_TOLERANCE, choose_mode, parse_force
+from addon.core.planning.plan import MODE_TOLERANCE, choose_mode, parse_force
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from addon.core.scene_data import OccluderMesh, ReceiverMesh, SceneData, WaterMesh
-from addon.core.water_space import WaterSpace
+from addon.core.water.water_space import WaterSpace
 from conftest import REPO_ROOT, run_blender
 from helpers import IOR, sun, sun_to_light
 from reference.height_fields import WaveField, grid_mesh
@@ -52,7 +52,7 @@ def scene(receivers, occluders=(), tilt=25.0, n=40):
 
 
 def floor_image(state, index=0, mode="vector"):
-    from addon.core.footprints import integrate_texels
+    from addon.core.receivers.footprints import integrate_texels
 
     r = state.receivers[index]
     return integrate_texels(state.beams, r.uv, r.positions, r.normals, 32, 32).irradiance, \

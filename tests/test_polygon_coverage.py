@@ -1,11 +1,11 @@
-"""Exact texel coverage of polygons (addon/core/polygon_coverage.py) against an independent
+"""Exact texel coverage of polygons (addon/core/receivers/polygon_coverage.py) against an independent
 reference: each polygon clipped against each texel square one by one (plain Python), and
 hand-computed areas."""
 
 import numpy as np
 import pytest
 
-from addon.core.polygon_coverage import CoverageAccumulator, clip_polygons, polygon_areas
+from addon.core.receivers.polygon_coverage import CoverageAccumulator, clip_polygons, polygon_areas
 
 
 def _clip_scalar(poly, inside, cross):
@@ -146,7 +146,7 @@ def test_linear_density_is_exact_in_every_texel():
     orientation, some reaching past the grid, with densities and linear weights w0 + gx·X + gy·Y:
     each texel gets the exact integral (1e-10 of the scale) of the scalar clipped reference; a
     uniform weight agrees with ``add``; ``add`` and ``add_linear`` sum in one buffer."""
-    from addon.core.polygon_coverage import LinearCoverageAccumulator
+    from addon.core.receivers.polygon_coverage import LinearCoverageAccumulator
 
     rng = np.random.default_rng(4)
     width, height = 9, 7

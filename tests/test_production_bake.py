@@ -106,7 +106,7 @@ def _interruptible():
 
 
 def _start_paused(pool, out, where, frame, tmp_path):
-    """A bake of frames 1–6 that stops at a known point (``addon.test_hooks``: ``where`` at
+    """A bake of frames 1–6 that stops at a known point (``addon.commands.test_hooks``: ``where`` at
     ``frame``) and waits there; returns the process once it is waiting (its marker file exists)."""
     marker = tmp_path / "paused"
     env = {**os.environ, "CAUSTIC_VOLUMES_TEST_PAUSE": f"{where}:{frame}:{marker}"}

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.lights import SUN, Light
-from addon.core.projector import PROJECTOR, projector_receiver
+from addon.core.light.lights import SUN, Light
+from addon.core.receivers.projector import PROJECTOR, projector_receiver
 from addon.core.scene_data import OccluderMesh, WaterMesh
-from addon.core.water_space import WaterSpace
+from addon.core.water.water_space import WaterSpace
 from conftest import REPO_ROOT, run_blender
 
 

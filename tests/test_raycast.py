@@ -1,4 +1,4 @@
-"""The numpy BVH (addon/core/raycast.py) against brute force and analytic geometry.
+"""The numpy BVH (addon/core/occlusion/raycast.py) against brute force and analytic geometry.
 
 Brute force here is a plain loop over triangles with its own Möller–Trumbore (no BVH, no
 tolerance); the analytic checks use a convex mesh inscribed in a sphere, whose surface lies
@@ -8,8 +8,8 @@ between the sphere and the ball of its least facet distance.
 import numpy as np
 import pytest
 
-from addon.core import raycast
-from addon.core.raycast import TriangleBVH
+from addon.core.occlusion import raycast
+from addon.core.occlusion.raycast import TriangleBVH
 
 
 def brute_first_hit(tri, o, d, t_min=0.0, t_max=np.inf):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from test_footprints import ISSUE_FIELD, floor, quad_receiver
 
-from addon.core.footprints import PAIR_BYTES, integrate_texels, sub_triangles
+from addon.core.receivers.footprints import PAIR_BYTES, integrate_texels, sub_triangles
 from helpers import IOR, field_beams, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField
 from reference.photon_tracer import Plane, fresnel_transmittance, snell_refract, trace

@@ -1,4 +1,4 @@
-"""Beam refinement over PN triangles (addon/core/refine.py): mesh properties, and floor irradiance
+"""Beam refinement over PN triangles (addon/core/water/refine.py): mesh properties, and floor irradiance
 against the independent photon tracer (tests/reference), which uses the analytic surfaces.
 
 Beam irradiance on the floor is taken as each bin's flux over its area, exactly
@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from test_normals import irregular_mesh
 
-from addon.core import refine as refine_module
-from addon.core.beams import build_beams, canonical_vertex_ids
+from addon.core.light.beams import build_beams, canonical_vertex_ids
 from addon.core.mesh import triangle_area_vectors, vertex_normals
-from addon.core.normals import smooth_normals
 from addon.core.ranges import chunks_by_weight, expand_boxes
-from addon.core.refine import (
+from addon.core.water import refine as refine_module
+from addon.core.water.normals import smooth_normals
+from addon.core.water.refine import (
     convergence_ratio,
     converging_triangles,
     pn_points,
@@ -203,7 +203,7 @@ def test_flat_water_is_unchanged_exactly():
         assert np.abs(exact_floor_irradiance(fine, floor) - expected).max() < 1e-12 * expected.max()
         points = np.stack(np.meshgrid(np.linspace(-0.6, 0.4, 23), np.linspace(-0.5, 0.5, 23), [0.5]), -1).reshape(-1, 3)
         up = np.tile([0.0, 0.0, 1.0], (len(points), 1))
-        from addon.core.cpu_irradiance import irradiance_at_points
+        from addon.core.receivers.cpu_irradiance import irradiance_at_points
         assert np.allclose(irradiance_at_points(fine, points, up), irradiance_at_points(coarse, points, up), rtol=1e-12)
 
 

@@ -10,13 +10,11 @@ reflection law and Fresnel, no mirror space), and fluxes summed from the mesh's 
 import numpy as np
 import pytest
 
-from addon.core.beams import build_beams
-from addon.core.footprints import integrate_texels
 from addon.core.frame_state import FrameOptions, build_frame_state
-from addon.core.lights import Light
-from addon.core.mesh import vertex_normals
-from addon.core.optics import refract_into_water
-from addon.core.reflection import (
+from addon.core.light.beams import build_beams
+from addon.core.light.lights import Light
+from addon.core.light.optics import refract_into_water
+from addon.core.light.reflection import (
     MIN_UPWARD,
     bake_reflected,
     flux_split,
@@ -29,8 +27,10 @@ from addon.core.reflection import (
     reflected_texels,
     reflections_plan,
 )
+from addon.core.mesh import vertex_normals
+from addon.core.receivers.footprints import integrate_texels
 from addon.core.scene_data import OccluderMesh, ReceiverMesh, SceneData, WaterMesh
-from addon.core.water_space import WaterSpace
+from addon.core.water.water_space import WaterSpace
 from helpers import IOR, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField, grid_mesh
 from reference.photon_tracer import Plane

@@ -62,9 +62,9 @@ def texel_heights(receiver, size, sub=8):
 
 @pytest.fixture
 def states(wall_scene):
-    from addon.core.reflection import reflected_frame_state
+    from addon.blender.settings import SceneSettings
+    from addon.core.light.reflection import reflected_frame_state
     from addon.pipeline import prepare, setup
-    from addon.settings import SceneSettings
 
     settings = SceneSettings(water="Water", receivers=["Wall"], light="Sun", ior=IOR, normals="mesh",
                              reflections=False)
@@ -76,8 +76,8 @@ def states(wall_scene):
 def test_prepare_adds_the_reflected_state_and_draw_uv_sums_both(wall_scene, states):
     """With reflections on (the default), ``pipeline.prepare`` builds the reflected state and records
     why, and ``draw_uv`` of the frame state is the transmitted bake plus the reflected one."""
+    from addon.blender.settings import SceneSettings
     from addon.pipeline import draw_uv, prepare, setup
-    from addon.settings import SceneSettings
 
     settings = SceneSettings(water="Water", receivers=["Wall"], light="Sun", ior=IOR, normals="mesh")
     state = prepare(wall_scene.view_layers[0].depsgraph, setup(wall_scene, settings), 1)
@@ -137,10 +137,10 @@ def test_bake_frame_writes_the_reflected_state_as_it_is(states, tmp_path):
     (float32), which equals core.reflection.bake_reflected's; the record counts the reflected beams."""
     import bpy
 
-    from addon.bake import bake_frame
-    from addon.core.reflection import bake_reflected
+    from addon.blender.settings import BakeSettings
+    from addon.commands.bake import bake_frame
+    from addon.core.light.reflection import bake_reflected
     from addon.pipeline import draw_uv
-    from addon.settings import BakeSettings
 
     _, reflected = states
     settings = BakeSettings(frames=(1,), out_dir=str(tmp_path), resolution=SIZE, previews=False)

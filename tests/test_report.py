@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 
-from addon.core.error_metrics import box_filter, compare, errors
-from addon.core.image_io import write_png
-from addon.core.loglog_plot import PALETTE, draw_loglog
+from addon.core.io.image_io import write_png
+from addon.core.reference.error_metrics import box_filter, compare, errors
+from addon.core.reference.loglog_plot import PALETTE, draw_loglog
 from conftest import REPO_ROOT, run_blender
 
 SUN_STRENGTH, SUN_TILT, IOR = 2.0, math.radians(30.0), 1.333
@@ -86,7 +86,7 @@ def test_report_outputs_and_choices(tmp_path, matplotlib_path):
     """Recommendations, equal-error ratios and the four files from known points; the plot by either path."""
     if matplotlib_path:
         pytest.importorskip("matplotlib")
-    from addon import report as rep
+    from addon.commands import report as rep
 
     result = rep.Report(scene="/x/pool.blend", frame=1, settings={"budget": 10})
     result.reference = {"noise": {"texel": {"rel_l1": 0.005, "rmse": 0.1}, "wide": {"rel_l1": 0.001, "rmse": 0.01}},
@@ -151,9 +151,9 @@ def _cycles_scene(light="SUN", waves=0.0, grid=24):
 @pytest.mark.blender
 def test_cycles_bake_units_on_flat_water(extension):
     """Cycles' MNEE bake under a sun through flat water, converted by π·η²: S·cos θᵢ·T(θᵢ) within 0.5%."""
+    from addon.blender.settings import SceneSettings
+    from addon.commands.report_cycles import CyclesBaker, available_methods
     from addon.pipeline import setup
-    from addon.report_cycles import CyclesBaker, available_methods
-    from addon.settings import SceneSettings
 
     scene = _cycles_scene()
     scene_setup = setup(scene, SceneSettings(ior=IOR))
@@ -169,12 +169,12 @@ def test_cycles_error_falls_with_samples(extension):
     """A sun over 4 cm waves focusing near the floor (MNEE's good case: one refraction path per point):
     Cycles' rel-L1 against the mesh photon reference falls as its samples grow (1 → 16; measured
     2.9% → 0.9%, the reference's noise 0.4%), and both see the same total light within 2%."""
-    from addon.core.error_metrics import compare
+    from addon.blender.settings import SceneSettings
+    from addon.commands.report_cycles import CyclesBaker
     from addon.core.frame_state import water_normals
-    from addon.core.photon_mesh import MeshPhotonTracer, converge
+    from addon.core.reference.error_metrics import compare
+    from addon.core.reference.photon_mesh import MeshPhotonTracer, converge
     from addon.pipeline import read_frame, setup
-    from addon.report_cycles import CyclesBaker
-    from addon.settings import SceneSettings
 
     scene = _cycles_scene("SUN", waves=0.04, grid=48)
     scene_setup = setup(scene, SceneSettings(ior=IOR, normals="mesh"))

@@ -1,4 +1,4 @@
-"""LuxCoreRender's light tracer beside the extension (``addon/report_luxcore.py``), where ``pyluxcore``
+"""LuxCoreRender's light tracer beside the extension (``addon/commands/report_luxcore.py``), where ``pyluxcore``
 is importable (it is optional: ``pip install pyluxcore``; the extension never needs it).
 
 Checked against closed forms: under flat water a white floor receives S·cos θᵢ·T(θᵢ) (Fresnel from
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from test_optics import fresnel_angles
 
-from addon import report_luxcore
+from addon.commands import report_luxcore
 
 pytestmark = pytest.mark.skipif(not report_luxcore.available(), reason="pyluxcore is not installed")
 

@@ -1,4 +1,4 @@
-"""Shadowed caustics (addon/core/shadows.py) against the photon tracer with analytic occluders.
+"""Shadowed caustics (addon/core/occlusion/shadows.py) against the photon tracer with analytic occluders.
 
 References: ``tests/reference`` (its own ray–box and ray–sphere code, exact per-photon refraction
 on the analytic height field), closed-form shadow outlines on flat water, exact ray casting along
@@ -22,15 +22,15 @@ from test_photon_reference import (
 )
 from test_raycast import icosphere
 
-from addon.core import shadows
-from addon.core.beams import build_beams
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.hierarchy import BeamHierarchy
-from addon.core.lights import Light
+from addon.core.light.beams import build_beams
+from addon.core.light.hierarchy import BeamHierarchy
+from addon.core.light.lights import Light
 from addon.core.mesh import vertex_normals
-from addon.core.raycast import TriangleBVH
+from addon.core.occlusion import shadows
+from addon.core.occlusion.raycast import TriangleBVH
+from addon.core.occlusion.shadows import UnderwaterShadowMap, vertex_light_visibility
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
 from addon.core.scene_data import OccluderMesh, WaterMesh
-from addon.core.shadows import UnderwaterShadowMap, vertex_light_visibility
 from helpers import IOR, plane_bin_average, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField, grid_mesh
 from reference.occluders import Box, Sphere, first_hit_t
@@ -269,7 +269,7 @@ def _floor_bins(beams, plane, sub, reach=None, receiver=-1):
     per bin, evaluated per (beam, point) pair (E = H on a floor, H = Φ/max(|a|, a₀/C) as in the CPU
     kernel), each pair weighted by ``reach.lit_weight`` when given: the per-corner alternative
     composed here (the point kernel has no per-pair hook)."""
-    from addon.core.beams import MAX_CONCENTRATION
+    from addon.core.light.beams import MAX_CONCENTRATION
     from addon.core.ranges import chunks_by_weight, expand_boxes
     z0, nu, nv = plane.origin[2], plane.nu * sub, plane.nv * sub
     step = plane.u_size / nu
@@ -647,7 +647,7 @@ def test_shadow_cull_skipped_by_the_cost_model_in_the_frame_build():
     ``shadow_cull`` culls and records the model's prediction beside what it did."""
     from addon.core.frame_state import FrameOptions, build_frame_state
     from addon.core.scene_data import ReceiverMesh, SceneData
-    from addon.core.water_space import WaterSpace
+    from addon.core.water.water_space import WaterSpace
 
     field = WaveField([0.01, 0.008], [6.0, -3.0], [2.0, 7.0], [0.0, 1.0])
     w = water(field, (-2.0, 2.0, -2.0, 2.0), 120)

@@ -35,15 +35,15 @@ from test_shadows import (
     water,
 )
 
-from addon.core.beams import build_beams
-from addon.core.candidates import float32_pad, points_box
-from addon.core.cpu_irradiance import irradiance_at_points
-from addon.core.footprints import integrate_texels
 from addon.core.frame_state import FrameOptions, build_frame_state
+from addon.core.light.beams import build_beams
+from addon.core.occlusion.shadows import reach_bias, vertex_light_visibility
+from addon.core.receivers.candidates import float32_pad, points_box
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
+from addon.core.receivers.footprints import integrate_texels
+from addon.core.receivers.uv_raster import average_subsamples, rasterize_uv
 from addon.core.scene_data import OccluderMesh, ReceiverMesh, SceneData
-from addon.core.shadows import reach_bias, vertex_light_visibility
-from addon.core.uv_raster import average_subsamples, rasterize_uv
-from addon.core.water_space import WaterSpace
+from addon.core.water.water_space import WaterSpace
 from helpers import IOR, rel_l1
 from reference.photon_tracer import Plane, trace
 
@@ -348,7 +348,7 @@ def test_beam_layout_carries_the_reach(sphere_state):
     and the reach fields follow; packed beams hold each corner's first object id exactly, its heights
     as float32 and −FLT_MAX where its ray meets nothing; without a reach every corner says "never
     blocked" (id −1, −FLT_MAX)."""
-    from addon.core import beam_layout as layout
+    from addon.core.light import beam_layout as layout
 
     width = {"float": 1, "int": 1, "vec2": 2, "vec3": 3}
     slots = [4 * t + c + k for name, kind, t, c in layout.FIELDS for k in range(width[kind])]
@@ -426,10 +426,10 @@ def test_gpu_twins_equal_the_cpu_kernels(gpu_scene):
     from test_gpu import look_at
 
     from addon import gpu_backend
-    from addon.core.cpu_irradiance import resolve_irradiance
+    from addon.core.receivers.cpu_irradiance import resolve_irradiance
     from addon.gpu_backend.footprints_gpu import integrate_texels_gpu
-    from addon.gpu_backend.preview import UVCaustics
     from addon.gpu_backend.screen import View
+    from addon.ui.preview_gpu import UVCaustics
 
     state = gpu_scene
     assert state.reach is not None

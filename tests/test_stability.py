@@ -19,10 +19,10 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from addon.core.beams import MAX_CONCENTRATION, BeamSet, build_beams
-from addon.core.cpu_irradiance import irradiance_at_points
+from addon.core.light.beams import MAX_CONCENTRATION, BeamSet, build_beams
 from addon.core.mesh import triangle_area_vectors, vertex_normals
-from addon.core.water_space import WaterSpace
+from addon.core.receivers.cpu_irradiance import irradiance_at_points
+from addon.core.water.water_space import WaterSpace
 from helpers import IOR, field_beams, plane_bin_average, rel_l1, sun, sun_to_light
 from reference.height_fields import WaveField, grid_mesh
 from reference.photon_tracer import Plane, snell_refract, trace

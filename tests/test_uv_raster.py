@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from addon.core.uv_raster import rasterize_uv
+from addon.core.receivers.uv_raster import rasterize_uv
 
 
 def _quad(uv_lo, uv_hi, world_lo, world_hi):
@@ -44,7 +44,7 @@ def test_zero_area_uv_triangles_are_skipped():
 
 def test_subsample_average_ignores_samples_off_the_surface():
     """2×2 texels of a 4×4 sample grid: a texel averages only its covered samples."""
-    from addon.core.uv_raster import average_subsamples
+    from addon.core.receivers.uv_raster import average_subsamples
 
     texel = np.array([0, 1, 4, 5, 2, 15])  # texel (0,0): 4 samples; (1,0): one; (1,1): one
     values = np.array([[1.0], [2.0], [3.0], [6.0], [7.0], [9.0]])

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from test_bake_cli import read_exr
 
-from addon.core.hierarchy import look_at_matrix
+from addon.core.light.hierarchy import look_at_matrix
 from conftest import flat_board_scene
 
 pytestmark = pytest.mark.blender
@@ -70,7 +70,7 @@ def flat(extension):
     assert scene.objects["Sun"].rotation_euler[1] == pytest.approx(SUN_TILT)
     bpy.context.scene.caustic_volumes.ior = IOR
     yield bpy.context.scene
-    ext("addon.viewport").controller.stop()
+    ext("addon.ui.viewport").controller.stop()
 
 
 @pytest.fixture
@@ -84,14 +84,14 @@ def pool(extension):
     scene.frame_set(2)
     yield scene
     bpy.context.scene.caustic_volumes.preview_strength = 1.0
-    ext("addon.viewport").controller.stop()
+    ext("addon.ui.viewport").controller.stop()
 
 
 def draw(scene, view_matrix, projection, width, height, renderer=None, **options):
     """The preview's draw function run offscreen: (RGBA image (H, W, 4), DrawStats)."""
     import bpy
 
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     resources = ext("addon.gpu_backend.resources")
     ext("addon.gpu_backend").require_gpu()
     own = renderer is None
@@ -111,8 +111,8 @@ def shaded_render(scene, ambient, width=W, height=H):
     """``render --pass shaded`` of the scene camera at the scene's current frame."""
     import bpy
 
-    render_view = ext("addon.render_view")
-    settings = ext("addon.settings").RenderSettings(camera=scene.camera.name, frame=scene.frame_current,
+    render_view = ext("addon.commands.render")
+    settings = ext("addon.blender.settings").RenderSettings(camera=scene.camera.name, frame=scene.frame_current,
                                                     out=str(_tmp_exr()), width=width, height=height,
                                                     render_pass="shaded", ambient=ambient, ior=IOR)
     return render_view.render(bpy.context, settings, log=lambda line: None).image.astype(np.float64)
@@ -135,7 +135,7 @@ def test_offscreen_preview_equals_the_shaded_render(pool):
     an image whose caustics vary (the test could not pass on a flat or empty picture)."""
     import bpy
 
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     pool.caustic_volumes.ambient = 0.5
     reference = shaded_render(pool, ambient=0.5)
     depsgraph = bpy.context.evaluated_depsgraph_get()
@@ -183,7 +183,7 @@ def test_floor_is_analytic_from_perspective_orthographic_and_odd_sizes_and_occlu
              (look_at((-0.3, 0.4, 0.6), (0.1, 0, -1)), perspective(37, 23, 70.0), 37, 23)]
     for view_matrix, projection, width, height in views:
         image, stats = draw(flat, view_matrix, projection, width, height)
-        assert stats.path != ext("addon.viewport").NOTHING, stats.status
+        assert stats.path != ext("addon.ui.viewport").NOTHING, stats.status
         floor = image[:, :, 3] > 0
         assert floor.mean() > 0.1
         assert np.allclose(image[floor][:, :3], expected, rtol=2e-4)
@@ -204,7 +204,7 @@ def test_fast_paths_show_the_full_picture(pool):
     bounded rel-L1, the same light in all within 1%)."""
     import bpy
 
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     view_matrix, projection = viewport.camera_matrices(pool.camera, depsgraph, 192, 144)
     pool.caustic_volumes.preview_scale = 0.5
@@ -250,9 +250,9 @@ def test_uv_textures_are_the_bakes_own_draw_uv(pool):
     each receiver's texture holds bit for bit what ``draw_uv`` gives for the same state."""
     import bpy
 
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     pipeline = ext("addon.pipeline")
-    preview = ext("addon.gpu_backend.preview")
+    preview = ext("addon.ui.preview_gpu")
     renderer = viewport.PreviewRenderer()
     try:
         state = renderer.frame_state(pool, bpy.context.evaluated_depsgraph_get())
@@ -287,9 +287,9 @@ def test_viewport_handler_adds_its_light_to_the_viewport_and_sharpens_at_rest(fl
     import bpy
     import gpu
 
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     resources = ext("addon.gpu_backend.resources")
-    handlers = ext("addon.handlers")
+    handlers = ext("addon.ui.handlers")
     view_matrix, projection = look_at((0.3, -2.2, 2.5), (0, 0, -1)), perspective(W, H)
     reference, _ = draw(flat, view_matrix, projection, W, H)  # opaque, K_a = 0
     bpy.ops.caustics.preview(action="START")
@@ -342,7 +342,7 @@ def test_frame_state_is_cached_until_the_water_moves_or_the_frame_changes(flat, 
     import bpy
 
     builds = count_builds(monkeypatch)
-    controller = ext("addon.viewport").controller
+    controller = ext("addon.ui.viewport").controller
     assert bpy.ops.caustics.preview(action="START") == {"FINISHED"}
     renderer = controller.renderer
 
@@ -379,7 +379,7 @@ def test_light_scale_multiplies_the_baked_irradiance(flat):
     import bpy
 
     pipeline = ext("addon.pipeline")
-    settings = ext("addon.settings")
+    settings = ext("addon.blender.settings")
     scene_setup = pipeline.setup(flat, settings.SceneSettings(ior=IOR, light_scale=2.5, shadows=False))
     state = pipeline.prepare(bpy.context.evaluated_depsgraph_get(), scene_setup, flat.frame_current)
     image = pipeline.draw_uv(state, 0, 16).image
@@ -391,7 +391,7 @@ def test_light_scale_multiplies_the_baked_irradiance(flat):
 @pytest.mark.gpu
 def test_redrawing_an_unchanged_view_builds_nothing_and_creates_no_gpu_object(flat, monkeypatch):
     """The second draw of the same view copies the kept image: no beam build, no GPU object made."""
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     resources = ext("addon.gpu_backend.resources")
     builds = count_builds(monkeypatch)
     renderer = viewport.PreviewRenderer()
@@ -409,14 +409,14 @@ def test_redrawing_an_unchanged_view_builds_nothing_and_creates_no_gpu_object(fl
 
 
 def preview_entries():
-    handlers = ext("addon.handlers")
+    handlers = ext("addon.ui.handlers")
     return [entry for entry in handlers.added()]
 
 
 def blender_handler_count():
     import bpy
 
-    viewport = ext("addon.viewport")
+    viewport = ext("addon.ui.viewport")
     functions = {viewport._on_frame_change, viewport._on_depsgraph_update, viewport._on_undo_redo}
     return sum(f in functions for kind in dir(bpy.app.handlers)
                if isinstance(getattr(bpy.app.handlers, kind), list) for f in getattr(bpy.app.handlers, kind))
@@ -428,7 +428,7 @@ def test_start_stop_toggle_leave_no_handler_behind(flat):
     refuses to remove it twice). ``preview_active`` follows."""
     import bpy
 
-    handlers = ext("addon.handlers")
+    handlers = ext("addon.ui.handlers")
     props = flat.caustic_volumes
     assert handlers.added() == [] and blender_handler_count() == 0 and not props.preview_active
     for start, stop in (("START", "STOP"), ("TOGGLE", "TOGGLE")):
@@ -449,8 +449,8 @@ def test_loading_a_file_while_previewing_stops_it_and_skips_no_other_handler(fla
     ``load_pre`` handler still runs."""
     import bpy
 
-    handlers = ext("addon.handlers")
-    viewport = ext("addon.viewport")
+    handlers = ext("addon.ui.handlers")
+    viewport = ext("addon.ui.viewport")
     called = []
 
     @bpy.app.handlers.persistent
@@ -486,8 +486,8 @@ def test_stop_and_unregister_leave_no_gpu_object_and_no_handler(flat, extension)
     many GPU objects alive as before it started, and no handler."""
     import bpy
 
-    viewport = ext("addon.viewport")
-    handlers = ext("addon.handlers")
+    viewport = ext("addon.ui.viewport")
+    handlers = ext("addon.ui.handlers")
     view = (look_at((0.3, -2.2, 2.5), (0, 0, -1)), perspective(W, H), W, H)
     ext("addon.gpu_backend").free()
     before = live_gpu_objects()
@@ -516,7 +516,7 @@ def test_deleting_the_water_or_a_receiver_while_previewing(flat):
     preview running and says why; a new water brings the caustics back."""
     import bpy
 
-    controller = ext("addon.viewport").controller
+    controller = ext("addon.ui.viewport").controller
     bpy.ops.caustics.preview(action="START")
 
     def look():
@@ -544,7 +544,7 @@ def test_modal_bake_cancels_cleanly(flat, tmp_path):
     import bpy
 
     bake_ops = ext("operators.bake")
-    settings = ext("addon.settings").BakeSettings(frames=(1, 2, 3), out_dir=str(tmp_path), resolution=16,
+    settings = ext("addon.blender.settings").BakeSettings(frames=(1, 2, 3), out_dir=str(tmp_path), resolution=16,
                                                   backend="cpu", ior=IOR)
     flat.frame_set(7)
     modal = bake_ops.ModalBake(bpy.context, settings)
@@ -567,7 +567,7 @@ def test_modal_bake_operator_handles_timer_escape_and_other_events(flat, tmp_pat
     import bpy
 
     bake_ops = ext("operators.bake")
-    settings = ext("addon.settings").BakeSettings(frames=(1, 2, 3), out_dir=str(tmp_path), resolution=16,
+    settings = ext("addon.blender.settings").BakeSettings(frames=(1, 2, 3), out_dir=str(tmp_path), resolution=16,
                                                   backend="cpu", ior=IOR)
     operator = types.SimpleNamespace(_bake=bake_ops.ModalBake(bpy.context, settings), _timer=None,
                                      reports=[])
@@ -590,7 +590,7 @@ def test_modal_bake_runs_to_the_end_like_bake(flat, tmp_path):
     import bpy
 
     bake_ops = ext("operators.bake")
-    settings = ext("addon.settings").BakeSettings(frames=(1, 2), out_dir=str(tmp_path), resolution=16,
+    settings = ext("addon.blender.settings").BakeSettings(frames=(1, 2), out_dir=str(tmp_path), resolution=16,
                                                   backend="cpu", ior=IOR)
     modal = bake_ops.ModalBake(bpy.context, settings)
     outcomes = [modal.tick(bpy.context) for _ in range(2)]
@@ -659,7 +659,7 @@ def test_add_example_pool_keeps_the_file_and_is_ready_to_preview(extension):
     assert {f.level for f in scene.caustic_volumes.findings} == {"OK"}
     assert scene.objects["Water"].caustic_volumes.role == "WATER" and scene.camera.name == "Camera"
     assert scene.caustic_volumes.ior == pytest.approx(1.333)
-    renderer = ext("addon.viewport").PreviewRenderer()
+    renderer = ext("addon.ui.viewport").PreviewRenderer()
     state = renderer.frame_state(scene, bpy.context.evaluated_depsgraph_get())
     assert state is not None and len(state.receivers) == 7 and len(state.beams) > 400  # 450 water triangles
     assert sorted(o.name for o in state.scene.occluders) == ["DivingBoard", "Suzanne"]

@@ -20,8 +20,8 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from addon.bake import preview_rgb8  # noqa: E402
-from addon.core.image_io import write_png  # noqa: E402
+from addon.commands.bake import preview_rgb8  # noqa: E402
+from addon.core.io.image_io import write_png  # noqa: E402
 
 DEMO_FLOOR_RADIANCE = 0.8 * (0.5 + 3.0 * math.cos(math.radians(30)) * 0.98) / math.pi  # W·m⁻²·sr⁻¹
 

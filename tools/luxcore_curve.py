@@ -6,7 +6,7 @@
 
 The scene of ``bench/accuracy_scenes.py`` (``issue``: two crossing waves over 4×4 m, the floor 1 m
 down, a sun 20° from vertical): the water as a ``--size``² mesh with Blender-like vertex normals,
-rendered by ``addon/report_luxcore.py`` (LIGHTCPU) at 128² pixels over the floor, against the same
+rendered by ``addon/commands/report_luxcore.py`` (LIGHTCPU) at 128² pixels over the floor, against the same
 reference as the benchmark's rows (two runs of stratified photons from the analytic surface,
 ``tests/reference/photon_tracer.py``), rel-L1 at 128² and 32² bins. The strip of floor near y = −2
 that LuxCore also lights directly (light entering beside the water, which the photons leave out)
@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from accuracy_scenes import SCENES, machine, photon_reference  # noqa: E402
 from test_footprints import ISSUE_EXTENT, ISSUE_TO_LIGHT  # noqa: E402
 
-from addon import report_luxcore  # noqa: E402
+from addon.commands import report_luxcore  # noqa: E402
 from addon.core.mesh import vertex_normals  # noqa: E402
 from helpers import IOR  # noqa: E402
 from reference.height_fields import grid_mesh  # noqa: E402

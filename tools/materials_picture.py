@@ -5,7 +5,7 @@ render without it.
         [--frame 12] [--size 480 360] [--samples 128] [--resolution 256]
 
 Builds the demo pool (120² water), bakes the one frame on the CPU (``--resolution`` texels a side,
-exact integration), links the bake into the receivers' materials (``addon.materials.link_bakes``, as
+exact integration), links the bake into the receivers' materials (``addon.blender.materials.link_bakes``, as
 ``link`` does: seen through the water, so ×1/η²) and renders the scene camera with Cycles (CPU,
 ``--samples`` samples, no denoising), then unlinks and renders again. Writes both side by side as
 an 8-bit PNG in Blender's own view transform (what a user sees): left linked, right plain Cycles,
@@ -23,10 +23,10 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [REPO, os.path.join(REPO, "examples")]
 
-from addon.bake import bake  # noqa: E402
-from addon.core.image_io import write_png  # noqa: E402
-from addon.materials import link_bakes, unlink_bakes  # noqa: E402
-from addon.settings import BakeSettings  # noqa: E402
+from addon.blender.materials import link_bakes, unlink_bakes  # noqa: E402
+from addon.blender.settings import BakeSettings  # noqa: E402
+from addon.commands.bake import bake  # noqa: E402
+from addon.core.io.image_io import write_png  # noqa: E402
 
 
 def cycles_render(scene, path, samples):

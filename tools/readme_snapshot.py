@@ -19,8 +19,8 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [REPO, os.path.join(REPO, "examples")]
 
-from addon.bake import preview_rgb8  # noqa: E402
-from addon.core.image_io import write_png  # noqa: E402
+from addon.commands.bake import preview_rgb8  # noqa: E402
+from addon.core.io.image_io import write_png  # noqa: E402
 
 
 def main(argv):

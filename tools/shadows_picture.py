@@ -24,10 +24,10 @@ from mathutils import Vector
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [REPO, os.path.join(REPO, "examples")]
 
-from addon.bake import preview_rgb8  # noqa: E402
-from addon.core.image_io import write_png  # noqa: E402
-from addon.render_view import render  # noqa: E402
-from addon.settings import RenderSettings  # noqa: E402
+from addon.blender.settings import RenderSettings  # noqa: E402
+from addon.commands.bake import preview_rgb8  # noqa: E402
+from addon.commands.render import render  # noqa: E402
+from addon.core.io.image_io import write_png  # noqa: E402
 
 
 def main(argv):

@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import normals as water_normals_module
-from . import refine as refinement
-from . import shadows as shadow_casting
-from .beams import BeamSet, build_beams
-from .hierarchy import BeamHierarchy
+from .light.beams import BeamSet, build_beams
+from .light.hierarchy import BeamHierarchy
+from .occlusion import shadows as shadow_casting
+from .water import normals as water_normals_module
+from .water import refine as refinement
 
 SPAN_PAD = 1e-3  # m: receiver boxes grown so float32 height tests never clip a receiver
 
@@ -157,7 +157,7 @@ class _ArraysScene:
 
 @dataclass(frozen=True)
 class FrameOptions:
-    """What ``build_frame_state`` does beyond the beams (``addon.settings.SceneSettings`` names).
+    """What ``build_frame_state`` does beyond the beams (``addon.blender.settings.SceneSettings`` names).
 
     normals: ``mesh`` (Blender's vertex normals), ``split`` (the custom split normals where the
     mesh has them, else Blender's), ``cubic`` (the fit of ``core.normals``), ``auto`` (split

@@ -1,6 +1,6 @@
 """One frame of the scene as plain arrays in water space (no Blender types).
 
-``addon/scene.py`` fills these from Blender; the core, the GPU passes and the tests use
+``addon/blender/scene.py`` fills these from Blender; the core, the GPU passes and the tests use
 them directly, so everything below the scene reading can be tested without Blender.
 """
 
@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .lights import Light
-from .water_space import WaterSpace
+from .light.lights import Light
+from .water.water_space import WaterSpace
 
 
 @dataclass
@@ -64,6 +64,6 @@ class SceneData:
 
     def light_flat_direction(self):
         """(3,) the light's refracted direction through flat water (``beams.flat_refraction``)."""
-        from .beams import flat_refraction
+        from .light.beams import flat_refraction
 
         return flat_refraction(self.light, self.ior)

@@ -20,8 +20,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..core.beam_layout import glsl_defines, glsl_source, texture_rows
-from ..core.footprints import (
+from ..core.light.beam_layout import glsl_defines, glsl_source, texture_rows
+from ..core.occlusion.shadows import reach_bias
+from ..core.receivers.footprints import (
     MAX_SPLIT,
     MIN_FACING,
     SPLIT_TOLERANCE,
@@ -30,7 +31,6 @@ from ..core.footprints import (
     split_counts,
     texel_means,
 )
-from ..core.shadows import reach_bias
 from . import resources, shaders
 from .frame_gpu import frame_gpu
 from .packing import INT_BASE, LIST_WIDTH

@@ -9,7 +9,7 @@ place in ``state.receivers``: the object id of ``RefractedReach``).
 
 import numpy as np
 
-from ..core.beam_layout import pack_beams
+from ..core.light.beam_layout import pack_beams
 from . import resources
 
 MAX_BEAMS = 1 << 23  # beams per texture (BEAM_TEXELS = 7 × 8 M texels < 4095 × 16384)

@@ -9,9 +9,9 @@ sums are per channel as the CPU kernel's (V (P, 3, 3), Σ H (P, 3))."""
 
 import numpy as np
 
-from ..core import shadows
-from ..core.candidates import beams_reaching_rows, bin_points
-from ..core.cpu_irradiance import resolve_irradiance
+from ..core.occlusion import shadows
+from ..core.receivers.candidates import beams_reaching_rows, bin_points
+from ..core.receivers.cpu_irradiance import resolve_irradiance
 from . import resources, shaders
 from .frame_gpu import frame_gpu
 from .packing import LIST_WIDTH, pack_ints, pack_points, unpack_rows

@@ -5,7 +5,7 @@ Beams themselves are laid out by ``core.beam_layout``.
 
 import numpy as np
 
-from ..core.beam_layout import texture_rows
+from ..core.light.beam_layout import texture_rows
 
 LIST_WIDTH = 4096  # width of index, sample and draw-list textures
 INT_BASE = 4096  # integers are stored as exact floats r + INT_BASE·g (RG32F)

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import shadows
-from ..core.hierarchy import frustum_planes
+from ..core.light.hierarchy import frustum_planes
+from ..core.occlusion import shadows
 from . import resources, shaders
 from .frame_gpu import MAX_BEAMS, frame_gpu
 from .packing import pack_draw_list
@@ -83,7 +83,7 @@ def cull_view(state, view_proj, culling="hierarchical"):
     culling: ``hierarchical`` (quadtree of parent beams), ``flat`` (the same tests per beam,
     the paper's reference) or ``none`` (every beam over the full depth, down to z_bottom).
     """
-    from ..core.hierarchy import CullResult
+    from ..core.light.hierarchy import CullResult
 
     if culling not in CULLING:
         raise ValueError(f"culling must be one of {CULLING}, got {culling!r}")

@@ -9,7 +9,7 @@ register time; ``free()`` drops the cache (unregister, file load).
 import functools
 import os
 
-from ..core import beam_layout
+from ..core.light import beam_layout
 from . import resources
 
 SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),

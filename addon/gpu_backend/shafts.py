@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import beam_layout, shadows
-from ..core.hierarchy import frustum_planes
-from ..core.medium import GAUSS_NODES
+from ..core.light import beam_layout
+from ..core.light.hierarchy import frustum_planes
+from ..core.occlusion import shadows
+from ..core.water.medium import GAUSS_NODES
 from . import resources, shaders
 from .frame_gpu import MAX_BEAMS, frame_gpu, receiver_batch
 from .packing import pack_draw_list
@@ -131,7 +132,7 @@ def shaft_draw_list(state, view, culling="hierarchical"):
     """The view's beams for the shafts (a ``screen.DrawList``): the frame's hierarchy culls them to
     the frustum (``culling`` hierarchical or flat; none: every beam) and clamps their spans to the
     frustum inside ``water_box``, so a beam is drawn wherever a view ray can scatter its light."""
-    from ..core.hierarchy import CullResult
+    from ..core.light.hierarchy import CullResult
     from .screen import CULLING, DrawList
 
     if culling not in CULLING:

@@ -6,7 +6,7 @@ The rasteriser samples pixel centres, so texel (i, j) shows the surface point at
 
 import numpy as np
 
-from ..core.uv_raster import TexelSamples
+from ..core.receivers.uv_raster import TexelSamples
 from . import resources, shaders
 
 

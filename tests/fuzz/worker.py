@@ -4,7 +4,7 @@
 
 Reads one JSON request per line on stdin: {"spec", "blend", "argv", "cwd"}; builds the scene
 (``build.build``) from an empty file, saves it as ``blend``, then runs the extension's
-``blender --command caustic_volumes ARGV`` entry point (``addon.cli.main``, what Blender's
+``blender --command caustic_volumes ARGV`` entry point (``addon.commands.cli.main``, what Blender's
 ``--command`` calls) in ``cwd`` with its stdout and stderr captured. Writes one JSON line to
 REPLY_FD: {"rc", "stdout", "stderr", "raised" (a traceback when main raised), "build_error"}.
 One process serves many cases (Blender starts once); each command opens its scene file anew.
@@ -25,7 +25,7 @@ from build import build
 
 def _cli_main():
     name = next(n for n in sys.modules if n.startswith("bl_ext.") and n.endswith(".caustic_volumes"))
-    return sys.modules[name + ".addon.cli"].main
+    return sys.modules[name + ".addon.commands.cli"].main
 
 
 def main(reply_fd, empty_blend):

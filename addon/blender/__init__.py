@@ -1,0 +1,1 @@
+"""blender: see docs/architecture.md."""

@@ -1,0 +1,1 @@
+"""occlusion: see docs/architecture.md."""

@@ -1,0 +1,1 @@
+"""receivers: see docs/architecture.md."""

@@ -1,0 +1,1 @@
+"""reference: see docs/architecture.md."""

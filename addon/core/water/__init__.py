@@ -1,0 +1,1 @@
+"""water: see docs/architecture.md."""
