@@ -16,7 +16,8 @@ frames    whole GPU frames at 1024×768 with flat and hierarchical culling, the 
           with the images compared (they must be the same)
 shadows   the shadow passes' cost and shadow culling's gain against --no-shadows (bench/shadows.py)
 accuracy  error against time per frame for UV bakes on the issue's two wave scenes, every
-          setting, and the Pareto front (bench/accuracy_scenes.py)
+          setting, and the Pareto front (bench/accuracy_scenes.py); then the receivers table
+          (floor, wall, tilted plane, smooth sphere: bench/receivers.py)
 farm      a 100-frame bake serial, with --workers 2 and on Dask (bench/farm.py)
 planner   what the per-frame plan saves on scenes that need less (bench/planner.py)
 framecost the default bake frame of issue 21's wave scene stage by stage, against a baseline tree
@@ -288,6 +289,9 @@ def main(argv):
         import accuracy_scenes
 
         accuracy_scenes.main(rest)
+        import receivers
+
+        receivers.main([])  # the receivers table: floor, wall, tilted plane, smooth sphere (its own options)
     if "farm" in wanted:
         import farm
 
