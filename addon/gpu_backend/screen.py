@@ -226,15 +226,7 @@ class ScreenRenderer:
         if cached is not None and cached[0] is state:
             self._draw_lists.move_to_end(key)
             return cached[1]
-        result = cull_view(state, view.view_proj, culling)
-        chunk = result.rows // MAX_BEAMS
-        order = np.argsort(chunk, kind="stable")
-        rows, chunk = result.rows[order], chunk[order]
-        counts = np.bincount(chunk, minlength=1) if len(chunk) else np.zeros(1, np.int64)
-        offsets = np.cumsum(counts) - counts
-        calls = [(k, int(offsets[k]), int(counts[k])) for k in range(len(counts)) if counts[k]]
-        texture = resources.texture(pack_draw_list(rows - chunk * MAX_BEAMS, result.z_lo[order], result.z_hi[order]))
-        draw_list = DrawList(texture, calls, len(rows), result.stats)
+        draw_list = draw_list_of(cull_view(state, view.view_proj, culling))
         self._draw_lists[key] = (state, draw_list)
         while len(self._draw_lists) > VIEW_CACHE:
             self._draw_lists.popitem(last=False)
@@ -311,3 +303,16 @@ def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", 
     if timed:
         result.timing["cull+clamp"] = result.timing.get("cull+clamp", 0.0) + prepared
     return result
+
+
+def draw_list_of(result):
+    """The ``DrawList`` of a ``CullResult``: its beams' rows, grouped by beam texture (one instanced
+    draw call each), with the heights each is drawn over, uploaded as one texture."""
+    chunk = result.rows // MAX_BEAMS
+    order = np.argsort(chunk, kind="stable")
+    rows, chunk = result.rows[order], chunk[order]
+    counts = np.bincount(chunk, minlength=1) if len(chunk) else np.zeros(1, np.int64)
+    offsets = np.cumsum(counts) - counts
+    calls = [(k, int(offsets[k]), int(counts[k])) for k in range(len(counts)) if counts[k]]
+    texture = resources.texture(pack_draw_list(rows - chunk * MAX_BEAMS, result.z_lo[order], result.z_hi[order]))
+    return DrawList(texture, calls, len(rows), result.stats)

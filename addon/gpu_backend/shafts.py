@@ -31,8 +31,8 @@ from ..core.light.hierarchy import frustum_planes
 from ..core.occlusion import shadows
 from ..core.water.medium import GAUSS_NODES
 from . import resources, shaders
-from .frame_gpu import MAX_BEAMS, frame_gpu, receiver_batch
-from .packing import pack_draw_list
+from .frame_gpu import frame_gpu, receiver_batch
+from .screen import draw_list_of
 
 
 def shafts_program(nodes=GAUSS_NODES, reach=False):
@@ -133,7 +133,7 @@ def shaft_draw_list(state, view, culling="hierarchical"):
     the frustum (``culling`` hierarchical or flat; none: every beam) and clamps their spans to the
     frustum inside ``water_box``, so a beam is drawn wherever a view ray can scatter its light."""
     from ..core.light.hierarchy import CullResult
-    from .screen import CULLING, DrawList
+    from .screen import CULLING
 
     if culling not in CULLING:
         raise ValueError(f"culling must be one of {CULLING}, got {culling!r}")
@@ -144,14 +144,7 @@ def shaft_draw_list(state, view, culling="hierarchical"):
     else:
         result = state.cull(frustum_planes(view.view_proj), hierarchical=culling == "hierarchical",
                             boxes=water_box(state))
-    chunk = result.rows // MAX_BEAMS
-    order = np.argsort(chunk, kind="stable")
-    rows, chunk = result.rows[order], chunk[order]
-    counts = np.bincount(chunk, minlength=1) if len(chunk) else np.zeros(1, np.int64)
-    offsets = np.cumsum(counts) - counts
-    calls = [(k, int(offsets[k]), int(counts[k])) for k in range(len(counts)) if counts[k]]
-    texture = resources.texture(pack_draw_list(rows - chunk * MAX_BEAMS, result.z_lo[order], result.z_hi[order]))
-    return DrawList(texture, calls, len(rows), result.stats)
+    return draw_list_of(result)
 
 
 @dataclass
