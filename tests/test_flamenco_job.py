@@ -244,7 +244,8 @@ def assert_same_bake(farm_out, serial_out, frames=3):
     farm, serial = (json.loads((out / "bake.json").read_text()) for out in (farm_out, serial_out))
 
     def comparable(report, out):
-        frames = [{k: v for k, v in f.items() if k not in ("seconds", "timing", "reused")} for f in report["frames"]]
+        timed = ("seconds", "timing", "stage_seconds", "reused")
+        frames = [{k: v for k, v in f.items() if k not in timed} for f in report["frames"]]
         for frame in frames:
             for entry in frame["receivers"].values():
                 entry["exr"] = os.path.relpath(entry["exr"], out)

@@ -259,13 +259,17 @@ ZERO = [
     ("point_under_water", (), "1", "frame 1: Lamp: the point light is at or below the water's surface"),
     ("spot_away", (), "1", "frame 1: Lamp: the spot's cone (45°) misses the water"),
     ("spot_narrow", (), "1", "frame 1: Lamp: the spot's cone (1°) misses the water"),
-    ("receiver_above", ("--receivers", "Floor,Lid"), "1", "frame 1: Lid: it lies wholly above the water"),
+    ("receiver_above", ("--receivers", "Floor,Lid", "--no-reflections"), "1",
+     "frame 1: Lid: it lies wholly above the water"),
+    ("receiver_above", ("--receivers", "Floor,Lid"), "1",  # facing up: the reflected light cannot reach it
+     "frame 1: Lid: its bake is all zero: it lies wholly above the water and no light reflected by Water reaches it"),
     ("water_collapses_at_frame_2", (), "1-2", "frame 2: Water: all 800 of its triangles are degenerate"),
 ]
 
 
 @pytest.mark.blender
-@pytest.mark.parametrize("scene, extra, frames, warning", ZERO, ids=[z[0] for z in ZERO])
+@pytest.mark.parametrize("scene, extra, frames, warning", ZERO, ids=[z[0] + ("" if "--no-reflections" not in z[1] else
+                                                                              "_no_reflections") for z in ZERO])
 def test_all_zero_bakes_warn_naming_the_object(scenes, tmp_path, scene, extra, frames, warning):
     report = assert_baked(bake(scenes, scene, tmp_path, *extra, frames=frames), tmp_path)
     assert any(w.startswith(warning) for w in report["warnings"]), report["warnings"]
