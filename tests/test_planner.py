@@ -137,7 +137,8 @@ def test_mode_auto_picks_intensity_only_where_it_equals_vector_within_the_tolera
 
 
 def test_force_names_are_checked():
-    assert parse_force("all") == {"reuse", "unreached", "unlit", "light_visibility", "underwater", "mode", "shadow_cull"}
+    assert parse_force("all") == {"reuse", "unreached", "unlit", "light_visibility", "underwater", "mode",
+                                  "shadow_cull"}
     assert parse_force("reuse,mode") == {"reuse", "mode"}
     with pytest.raises(ValueError, match="unknown stage"):
         parse_force("reuse,nothing")

@@ -174,8 +174,8 @@ def test_projector_bake_and_link(tmp_path):
     blend = scenes / "projector_box.blend"
     plain = run_blender("--command", "caustic_volumes", "bake", blend, "--frames", "1", "--out", tmp_path / "plain",
                         "--resolution", "16", "--backend", "cpu")
-    assert plain.returncode == 0 and "Rock: skipped, it has no UV map to bake into (--projector lights it)" in \
-        plain.stdout
+    warning = "Rock: not a receiver, it has no UV map to bake into (--projector lights it); it casts shadows"
+    assert plain.returncode == 0 and warning in plain.stdout
     out = tmp_path / "projected"
     result = run_blender("--command", "caustic_volumes", "bake", blend, "--frames", "1", "--out", out,
                          "--resolution", "32", "--backend", "cpu", "--projector", "--no-shadows")
