@@ -35,30 +35,33 @@ class SceneSetup:
     ior: float
     settings: object
     medium: object = CLEAR  # ``core.medium.Medium``: the settings', else the water material's, else clear
+    views: bool = False  # camera views are drawn (render, preview): occluders are read for their depth too
 
 
-def setup(scene, settings):
+def setup(scene, settings, views=False):
     """Resolve ``settings`` (a ``SceneSettings``) in ``scene``; raises ``CausticInputError``.
+    views: the command draws camera views (render, the preview), whose depth the occluders hide.
 
     The water's IOR: ``settings.ior`` when given, else the water material's, else the panel's."""
     check_scene_settings(settings)
     roles = resolve_roles(scene, settings.water, settings.receivers, settings.light,
-                          projector=getattr(settings, "projector", False), reflections=settings.reflections)
+                          projector=getattr(settings, "projector", False))
     ior = settings.ior if settings.ior is not None else roles.ior if roles.ior is not None else scene_ior(scene)
     material = roles.medium or CLEAR
     medium = check_medium(material.absorption if settings.absorption is None else settings.absorption,
                           material.scattering if settings.scattering is None else settings.scattering,
                           material.anisotropy if settings.anisotropy is None else settings.anisotropy)
-    return SceneSetup(roles, float(ior), settings, medium)
+    return SceneSetup(roles, float(ior), settings, medium, views)
 
 
 def read_frame(depsgraph, scene_setup):
     """The evaluated scene (``SceneData``) at the depsgraph's frame, before anything is built: the
     one reader of Blender data per frame, reading what the settings need and nothing else (the
-    occluders' meshes when shadows are on; the projector map's plane, appended to the receivers,
-    when receivers are projected). The light's strength is multiplied by ``light_scale``."""
+    occluders' meshes when shadows are on or camera views hide things behind them; the projector
+    map's plane, appended to the receivers, when receivers are projected). The light's strength is
+    multiplied by ``light_scale``."""
     settings = scene_setup.settings
-    data = read_scene(depsgraph, scene_setup.roles, scene_setup.ior, occluders=settings.shadows)
+    data = read_scene(depsgraph, scene_setup.roles, scene_setup.ior, occluders=settings.shadows or scene_setup.views)
     if settings.light_scale != 1.0:
         data.light = replace(data.light, strength=data.light.strength * settings.light_scale)
     if data.projected:

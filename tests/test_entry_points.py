@@ -154,8 +154,8 @@ def test_auto_detect_and_the_cli_find_the_same_roles(artist_blend, tmp_path, sce
     report = json.loads((out / "bake.json").read_text())
     assert ("Water", report["water"]) in ok and ("Light", report["light"]) in ok
     assert {name for role, name in ok if role == "Receiver"} == set(report["receivers"])
-    if scene == "Pool":
-        assert {name for role, name in ok if role == "Occluder"} == {"Diving Board", "Ball"}
+    if scene == "Pool":  # the ball has no UV map: an occluder, flagged so that the artist can unwrap it
+        assert {name for role, name, level in found if role == "Occluder"} == {"Diving Board", "Ball"}
 
 
 PANEL_BAKE = """

@@ -1,8 +1,9 @@
 """Reflected caustics through the ``bake`` command: PHYSICS.md's closed forms on flat water, sun 60°
 from vertical (light toward −x): a wall crossing the water facing +x gets S·R(θᵢ)·(n·(−r)) above it
 and S·cos θᵢ·T·(n·(−d))/|d.z| below; a canopy wholly above the water facing down, S·R(θᵢ)·cos θᵢ.
-``--no-reflections`` leaves the water's underside untouched (the same bits below the water) and the
-canopy out (it is an occluder then)."""
+The canopy is named (a mesh wholly above the water is a receiver only when named or given the role);
+``--no-reflections`` leaves the wall's light under the water untouched (the same bits) and the
+canopy, not named, is an occluder."""
 
 import json
 import math
@@ -49,7 +50,7 @@ def bakes(tmp_path_factory):
     made = run_blender("-b", "--python-expr", SCENE, "--", blend)
     assert made.returncode == 0, made.stderr
     out = {}
-    for name, extra in (("on", ()), ("off", ("--no-reflections",))):
+    for name, extra in (("on", ("--receivers", "Wall,Canopy")), ("off", ("--no-reflections",))):
         out[name] = folder / name
         baked = run_blender("--command", "caustic_volumes", "bake", blend, "--frames", "1", "--out", out[name],
                             "--resolution", str(SIZE), "--backend", "cpu", "--normals", "mesh", "--ior", str(IOR),

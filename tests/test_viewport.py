@@ -209,7 +209,7 @@ def test_fast_paths_show_the_full_picture(pool):
     view_matrix, projection = viewport.camera_matrices(pool.camera, depsgraph, 192, 144)
     pool.caustic_volumes.preview_scale = 0.5
     # Mesh normals: the cubic fit's sharper caustics alias more at the 96×72 playback scale (0.156)
-    pool.caustic_volumes.normals = "MESH"
+    pool.caustic_volumes.normals = "mesh"
     renderer = viewport.PreviewRenderer()
     try:
         full, _ = draw(pool, view_matrix, projection, 192, 144, renderer, quality=viewport.FULL, target="full")
@@ -229,7 +229,7 @@ def test_fast_paths_show_the_full_picture(pool):
     finally:
         renderer.free()
         pool.caustic_volumes.preview_scale = 0.25
-        pool.caustic_volumes.normals = "AUTO"
+        pool.caustic_volumes.normals = "auto"
     def blocks(image, k=8):  # the picture at 8×8-pixel blocks (sharp caustics alias pixel by pixel)
         return image[:, :, :3].reshape(144 // k, k, 192 // k, k, 3).mean(axis=(1, 3))
 
@@ -545,7 +545,7 @@ def test_modal_bake_cancels_cleanly(flat, tmp_path):
 
     bake_ops = ext("operators.bake")
     settings = ext("addon.blender.settings").BakeSettings(frames=(1, 2, 3), out_dir=str(tmp_path), resolution=16,
-                                                  backend="cpu", ior=IOR)
+                                                  backend="cpu", ior=IOR, shadows=False)  # the floor: analytic
     flat.frame_set(7)
     modal = bake_ops.ModalBake(bpy.context, settings)
     progress = bpy.context.window_manager.caustic_volumes_bake
@@ -629,6 +629,7 @@ def test_auto_detect_sets_roles_and_says_what_is_wrong(flat):
     water.caustic_volumes.role = "AUTO"
     bpy.ops.mesh.primitive_grid_add(size=1.0, location=(3, 0, 0))
     bpy.context.active_object.name = "Water.001"
+    bpy.context.active_object.data.materials.append(material)  # a second glass surface: ambiguous
     bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0, 0, -0.6))
     bpy.context.active_object.name = "Pebble"
     bpy.context.active_object.data.uv_layers.remove(bpy.context.active_object.data.uv_layers[0])
@@ -642,7 +643,8 @@ def test_auto_detect_sets_roles_and_says_what_is_wrong(flat):
     flat.objects["Floor"].caustic_volumes.role = "AUTO"
     assert bpy.ops.caustics.auto_detect() == {"FINISHED"}
     found = {(f.role, f.object_name): f for f in flat.caustic_volumes.findings}
-    assert found["Receiver", "Pebble"].level == "WARNING" and "no UV map" in found["Receiver", "Pebble"].reason
+    # as the bake treats it: an occluder (it casts underwater shadows), flagged for its missing UV map
+    assert found["Occluder", "Pebble"].level == "WARNING" and "no UV map" in found["Occluder", "Pebble"].reason
 
 
 def test_add_example_pool_keeps_the_file_and_is_ready_to_preview(extension):

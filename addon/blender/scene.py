@@ -74,24 +74,24 @@ class RolePick:
     error: CausticInputError = None
 
 
-def resolve_roles(scene, water=None, receivers=None, light=None, projector=False, reflections=True):
+def resolve_roles(scene, water=None, receivers=None, light=None, projector=False):
     """The ``Roles`` of ``scene`` (``pick_roles``); raises its first error."""
-    pick = pick_roles(scene, water, receivers, light, projector, reflections)
+    pick = pick_roles(scene, water, receivers, light, projector)
     if pick.error is not None:
         raise pick.error
     return pick.roles
 
 
-def pick_roles(scene, water=None, receivers=None, light=None, projector=False, reflections=True):
+def pick_roles(scene, water=None, receivers=None, light=None, projector=False):
     """Find the water, light, receivers and occluders of ``scene``, each with its reason.
 
     Explicit names win; then the objects' Caustic Role; then auto-detection among the objects the
     view layer renders: the water is the mesh with a refracting material (Glass or Refraction BSDF,
     or a Principled BSDF with Transmission Weight ≥ 0.5), else the one whose name contains "water";
     the light is the panel's Light or the scene's only sun/point/spot light; receivers are the other
-    meshes with a UV map that reach below the water's highest point (with ``reflections``, also those
-    wholly above it: the light the water mirrors reaches them); occluders the meshes left (not set to
-    Ignore). With ``projector``, meshes without a UV map below the water are ``projected``
+    meshes with a UV map that reach below the water's highest point (one wholly above it is a receiver,
+    of the light the water reflects, only when named or given the Receiver role); occluders the
+    meshes left (not set to Ignore). With ``projector``, meshes without a UV map below the water are ``projected``
     (lit through the projector map) instead of occluders. Every problem is listed in the findings
     (what Auto-detect shows); ``error`` is the first one that stops a command.
     """
@@ -111,7 +111,7 @@ def pick_roles(scene, water=None, receivers=None, light=None, projector=False, r
     water_obj, ior = found if found is not None else (None, None)
     light_obj = attempt("Light", _pick_light, scene, objects, light, water_obj, findings)
     meshes = None if water_obj is None else attempt("Receiver", _pick_meshes, scene, objects, water_obj, receivers,
-                                                    projector, reflections, findings)
+                                                    projector, findings)
     if errors:
         return RolePick(findings, None, errors[0])
     receiver_objs, occluders, projected, warnings = meshes
@@ -166,10 +166,14 @@ def _named(scene, name, what):
     return obj
 
 
-def _the_one(candidates, what, hint):
-    """The only object of ``candidates`` (non-empty), else an error naming them all."""
+def _the_one(candidates, what, hint, findings=None, role=""):
+    """The only object of ``candidates`` (non-empty), else an error naming them all (and, with
+    ``findings``, an ERROR finding of ``role`` for each, so Auto-detect lists every candidate)."""
     if len(candidates) > 1:
         names = ", ".join(sorted(o.name for o in candidates))
+        for obj in (findings is not None and candidates) or ():
+            findings.append(Finding(role, obj.name, ERROR, f"one of {len(candidates)} {what.split(' (')[0]} ({names}): "
+                                                           f"pick one with {hint}"))
         raise CausticInputError(f"two or more {what} ({names}): pick one with {hint}")
     return candidates[0]
 
@@ -251,16 +255,17 @@ def _pick_water(scene, objects, name, findings):
         refracting = [o for o in auto if refracting_node(o) is not None]
         named = [o for o in auto if "water" in o.name.lower()]
         if tagged:
-            obj, how = _the_one(tagged, "water candidates (Caustic Role Water)", "--water or one Caustic Role"), \
-                "its Caustic Role is Water"
+            obj, how = _the_one(tagged, "water candidates (Caustic Role Water)", "--water or one Caustic Role",
+                                findings, "Water"), "its Caustic Role is Water"
         elif refracting:
             both = [o for o in refracting if o in named]
             obj = _the_one(both if len(refracting) > 1 and both else refracting,
-                           "water candidates (refracting materials)", "--water or a Caustic Role")
+                           "water candidates (refracting materials)", "--water or a Caustic Role", findings, "Water")
             node = refracting_node(obj)
             how = f"its material '{obj.active_material.name}' refracts ({node.name})"
         elif named:
-            obj, how = _the_one(named, "water candidates", "--water or a Caustic Role"), "named like water"
+            obj, how = _the_one(named, "water candidates", "--water or a Caustic Role", findings, "Water"), \
+                "named like water"
         else:
             raise CausticInputError("no water found: give the water a Glass (or transmissive Principled, or "
                                     "Refraction) material, set its Caustic Role to Water, name it 'Water', or "
@@ -293,7 +298,7 @@ def _pick_light(scene, objects, name, water, findings):
                                         ", ".join(others))
             raise CausticInputError("no light: add a sun, point or spot light, "
                                     "or pick one with --light or the Caustics panel")
-        obj, how = _the_one(lights, "lights", "--light or the panel's Light setting"), \
+        obj, how = _the_one(lights, "lights", "--light or the panel's Light setting", findings, "Light"), \
             "the scene's only sun, point or spot light"
     if obj.type != "LIGHT":
         raise CausticInputError(f"the light must be a light object, not {obj.type.lower()}", obj.name)
@@ -322,7 +327,7 @@ def _z_range(obj):
     return min(heights), max(heights)
 
 
-def _pick_meshes(scene, objects, water, names, projector, reflections, findings):
+def _pick_meshes(scene, objects, water, names, projector, findings):
     """(receivers, occluders, projected, warnings) among the meshes other than the water."""
     warnings = []
     explicit = [_named(scene, n, "a receiver") for n in names] if names else []
@@ -335,9 +340,9 @@ def _pick_meshes(scene, objects, water, names, projector, reflections, findings)
     water_top = _z_range(water)[1]
     receivers, occluders, projected = [], [], []
 
-    def occlude(obj, why):
+    def occlude(obj, why, level=OK):
         occluders.append(obj)
-        findings.append(Finding("Occluder", obj.name, OK, f"occluder ({why}): casts shadows, receives no bake"))
+        findings.append(Finding("Occluder", obj.name, level, f"occluder ({why}): casts shadows, receives no bake"))
 
     def receive(obj, why):
         if obj.data.uv_layers or (obj in tagged and not obj.data.polygons):  # no faces: the reader says so
@@ -351,7 +356,7 @@ def _pick_meshes(scene, objects, water, names, projector, reflections, findings)
             raise CausticInputError("receiver has no UV map to bake into (add one: UV > Unwrap, or bake with "
                                     "--projector)", obj.name)
         else:
-            occlude(obj, "no UV map to bake into")
+            occlude(obj, "no UV map to bake into: UV › Unwrap, or bake with --projector", WARNING)
             warnings.append(f"{obj.name}: not a receiver, it has no UV map to bake into (--projector lights it); "
                             "it casts shadows")
 
@@ -365,18 +370,17 @@ def _pick_meshes(scene, objects, water, names, projector, reflections, findings)
             continue
         elif role == "OCCLUDER":
             occlude(obj, "Caustic Role set")
-        elif _z_range(obj)[0] >= water_top and not (reflections and obj.data.uv_layers):
-            occlude(obj, "above the water")
         elif _z_range(obj)[0] >= water_top:
-            receive(obj, "above the water: the light the water reflects")
+            occlude(obj, "above the water; name it or give it the Receiver role for the light the water reflects")
+        elif tagged and not obj.data.uv_layers and not projector:
+            occlude(obj, "no UV map to bake into: UV › Unwrap, or bake with --projector", WARNING)
         elif tagged:
             occlude(obj, "other objects are the receivers")
         else:
             receive(obj, "reaches below the water")
     if not receivers and not projected:
         hint = "" if projector else " (meshes without UVs: bake with --projector)"
-        where = "" if reflections else " below the water"
-        raise CausticInputError(f"no receivers: no mesh with a UV map{where}; pass --receivers{hint}")
+        raise CausticInputError(f"no receivers: no mesh with a UV map below the water; pass --receivers{hint}")
     return receivers, occluders, projected, warnings
 
 

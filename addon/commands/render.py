@@ -76,7 +76,7 @@ def render(context, settings, log=print):
         raise CausticInputError(f"not a camera but a {camera.type.lower()}", settings.camera)
     check_camera(camera)
     width, height = render_size(settings, scene)
-    scene_setup = setup(scene, settings)
+    scene_setup = setup(scene, settings, views=True)
     with frame_restored(scene):
         state = prepare_frame(context, scene_setup, settings.frame)
         depsgraph = context.evaluated_depsgraph_get()

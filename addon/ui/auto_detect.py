@@ -28,7 +28,7 @@ class SceneCheck:
 
 def check_scene(scene):
     """The ``SceneCheck`` of ``scene``: ``scene.pick_roles`` with the panel's settings."""
-    pick = pick_roles(scene, reflections=scene.caustic_volumes.reflections)
+    pick = pick_roles(scene)
     return SceneCheck(pick.findings, pick.roles, pick.roles.ior if pick.roles is not None else None)
 
 

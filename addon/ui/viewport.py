@@ -173,7 +173,8 @@ class PreviewRenderer:
         self._set_state(None)
         self._state_key = key
         try:
-            scene_setup = pipeline.setup(scene, scene_settings_from_scene(scene, **(PLAYBACK if playing else {})))
+            scene_setup = pipeline.setup(scene, scene_settings_from_scene(scene, **(PLAYBACK if playing else {})),
+                                         views=True)
             self._watch(scene, scene_setup.roles)
             state = pipeline.prepare(depsgraph, scene_setup, scene.frame_current, previous)
         except CausticInputError as error:
