@@ -85,6 +85,7 @@ def test_cli_bake_casts_the_shadows_above_and_under_the_water(pool_bake, photons
     assert (report["water"], report["light"], report["receivers"]) == ("Pool Surface", "Sun", ["Floor"])
 
 
+@pytest.mark.gpu
 def test_cli_render_casts_the_shadows(artist_blend, photons, tmp_path):
     """`render --scene Pool --camera Under` (orthographic, 128² pixels over the floor, just under the
     water; point samples at pixel centres against bins) against the photons with the box and ball."""

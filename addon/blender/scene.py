@@ -412,7 +412,7 @@ def read_scene(depsgraph, roles, ior, occluders=False):
     water = WaterMesh(roles.water.name, space.points_to_local(water_world), water_tris,
                       _unit(space.vectors_to_local(water_normals_world)), corners)
     receivers = [_read_receiver(depsgraph, obj, space) for obj in roles.receivers]
-    light = _read_light(roles.light).to_space(space)
+    light = _read_light(roles.light.evaluated_get(depsgraph)).to_space(space)
     data = SceneData(space, water, receivers, light, float(ior), list(roles.warnings), light_name=roles.light.name)
     if occluders:
         data.occluders = [_read_occluder(depsgraph, obj, space) for obj in roles.occluders]
@@ -547,7 +547,8 @@ def _albedo(obj):
 
 
 def _read_light(obj):
-    """The light in world coordinates, converted as documented in ``core.lights``."""
+    """The light (its evaluated object: the transform of this frame, drivers and constraints
+    included) in world coordinates, converted as documented in ``core.lights``."""
     data = obj.data
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     require_finite(obj.name, "the light's transform", matrix)
