@@ -168,6 +168,14 @@ def render_floor(path, out, frame, floor_only=False):
     scene.cycles.max_bounces = 0
     if floor_only:
         scene.cycles.filter_width = 0.01
+    return render_still(scene, out, frame)
+
+
+def render_still(scene, out, frame):
+    """Render ``frame`` of ``scene`` (its engine set up) at WIDTH × HEIGHT into the float32 EXR ``out``;
+    returns (pixels, each pixel's floor UV)."""
+    import bpy
+
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = WIDTH, HEIGHT, 100
     scene.render.image_settings.file_format, scene.render.image_settings.color_depth = "OPEN_EXR", "32"
     scene.render.filepath = str(out)

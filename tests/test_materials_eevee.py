@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 from test_bake_cli import read_exr
-from test_materials import ALBEDO, HEIGHT, IOR, WIDTH, bilinear, correlation, floor_uv_of_pixels, open_file, pool
+from test_materials import ALBEDO, IOR, bilinear, correlation, open_file, pool, render_still
 
 pytestmark = [pytest.mark.blender, pytest.mark.gpu]  # EEVEE draws with Blender's GPU module
 __all__ = ["pool"]  # the fixture, shared with test_materials.py
@@ -36,12 +36,7 @@ def render_floor_eevee(path, out, frame):
     scene.eevee.taa_render_samples = 4
     scene.view_settings.view_transform = "Standard"
     scene.render.filter_size = 0.01
-    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = WIDTH, HEIGHT, 100
-    scene.render.image_settings.file_format, scene.render.image_settings.color_depth = "OPEN_EXR", "32"
-    scene.render.filepath = str(out)
-    scene.frame_set(frame)
-    bpy.ops.render.render(write_still=True)
-    return read_exr(out), floor_uv_of_pixels(scene)
+    return render_still(scene, out, frame)
 
 
 def test_eevee_render_shows_the_bake(pool, tmp_path):
