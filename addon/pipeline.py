@@ -230,20 +230,17 @@ def _blocked_below(state, rows, index):
 def _draw_uv_exact(state, index, resolution, backend, medium=None):
     receiver = state.receivers[index]
     started = time.perf_counter()
-    if medium is not None:  # the GPU footprint splat has no absorption: the CPU integrates it
-        rows = np.sort(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows)
-        result = integrate_texels_absorbed(state.beams.subset(rows), receiver.uv, receiver.positions,
-                                           receiver.normals, resolution, resolution, medium,
-                                           blocked_below=_blocked_below(state, rows, index))
-    elif backend == "gpu":
+    if backend == "gpu" and medium is None:  # the GPU footprint splat has no absorption: the CPU integrates it
         from .gpu_backend.footprints_gpu import integrate_texels_gpu
 
         result = integrate_texels_gpu(state.beams, receiver.uv, receiver.positions, receiver.normals,
                                       resolution, resolution, state=state, receiver=index)
     else:
         rows = np.sort(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows)
-        result = integrate_texels(state.beams.subset(rows), receiver.uv, receiver.positions, receiver.normals,
-                                  resolution, resolution, blocked_below=_blocked_below(state, rows, index))
+        arrays = (state.beams.subset(rows), receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
+        blocked = _blocked_below(state, rows, index)
+        result = (integrate_texels(*arrays, blocked_below=blocked) if medium is None
+                  else integrate_texels_absorbed(*arrays, medium, blocked_below=blocked))
     irradiance = result.irradiance if result.irradiance.ndim == 2 else result.irradiance[:, None]  # (N, 3): absorbed
     image = irradiance * np.asarray(state.beams.colour, dtype=np.float64)[None, :]
     texels = int(np.count_nonzero(result.patch_area))

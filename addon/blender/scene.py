@@ -179,7 +179,7 @@ def _the_one(candidates, what, hint, findings=None, role=""):
 
 
 def _material_nodes(obj):
-    """The shader nodes of the object's active material (empty without one)."""
+    """(the active material, its node tree, its nodes): (None or the material, None, ()) without nodes."""
     import bpy
 
     material = getattr(obj, "active_material", None)
@@ -536,11 +536,10 @@ def _require_near(name, role, local):
 
 def _albedo(obj):
     """The first material's base colour (Principled BSDF input, else viewport colour), linear RGB."""
-    material = obj.active_material
+    material, _tree, nodes = _material_nodes(obj)
     if material is None:
         return np.full(3, 0.8)
-    tree = material.node_tree if getattr(material, "use_nodes", False) else None
-    for node in tree.nodes if tree is not None else ():
+    for node in nodes:
         if node.type == "BSDF_PRINCIPLED":
             return np.array(node.inputs["Base Color"].default_value[:3], dtype=np.float64)
     return np.array(material.diffuse_color[:3], dtype=np.float64)

@@ -2,16 +2,16 @@
 
 From ``FIELDS`` come the command line of each subcommand (``add_arguments``, and back again for
 worker processes: ``to_argv``), the settings dataclasses (``settings_class``), the Caustics panel's
-properties (``addon/ui/props.py``), the fingerprint of a frame's pixels (``pixel_fields``), the
-frame build's options (``stage == "frame"``) and the per-field input checks (``check_fields``),
-run once per command. A new setting is one row here.
+properties (``addon/ui/props.py``), the fingerprint of a frame's pixels (``pixel_fields``) and
+the per-field input checks (``check_fields``), run once per command. A new setting is one row here;
+``Field.stage`` documents which stage reads it.
 
 Pure Python (no ``bpy``): the panel reads ``Field.panel`` and makes the Blender properties.
 """
 
 import argparse
 import math
-from dataclasses import dataclass, field, fields, make_dataclass
+from dataclasses import dataclass, field, make_dataclass
 
 from ..core.errors import CausticInputError
 from ..core.frame_spec import frame_spec, is_frame_spec, parse_frame_spec
@@ -235,21 +235,9 @@ def fields_of(command):
     return tuple(f for f in FIELDS if command in f.commands)
 
 
-def field_of(command, name):
-    for row in fields_of(command):
-        if row.name == name:
-            return row
-    raise KeyError(f"{command} has no setting {name!r}")
-
-
 def pixel_fields(command="bake"):
     """Names of the settings that change a frame's pixels (the fingerprint's keys)."""
     return tuple(f.name for f in fields_of(command) if f.pixels)
-
-
-def frame_fields():
-    """Names of the settings the frame build reads (``core.frame_state.FrameOptions``)."""
-    return tuple(f.name for f in fields_of("bake") if f.stage == "frame")
 
 
 def settings_class(name, command, doc, namespace=None):
@@ -459,8 +447,3 @@ def to_argv(settings, skip=()):
         else:
             argv += [row.flag, str(value)]
     return argv
-
-
-def settings_dict(settings):
-    """{name: value} of every row of the settings' command."""
-    return {f.name: getattr(settings, f.name) for f in fields(settings)}
