@@ -1,8 +1,8 @@
-"""The extension as users get it: validated and built by Blender's own extension tool
-(``bl_pkg/cli/blender_ext.py`` shipped inside bpy), then installed from the zip as a real
+"""The extension as users get it: validated and built by Blender's own extension tool, as the
+README runs it (``blender --command extension build|validate``: bl_pkg's command, which the
+launcher offers as Blender does), then installed from the zip as a real
 extension with ``extensions.package_install_files``, re-enabled and uninstalled cleanly."""
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import run_blender
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 pytestmark = pytest.mark.blender
@@ -19,23 +21,10 @@ pytestmark = pytest.mark.blender
 EXTENSION_ID = "caustic_volumes"
 
 
-def blender_ext_tool():
-    """Path of ``blender_ext.py`` inside the installed bpy package (``bpy/<X.Y>/scripts/...``)."""
-    spec = importlib.util.find_spec("bpy")
-    if spec is None or spec.origin is None:
-        pytest.skip("bpy is not installed")
-    found = sorted(Path(spec.origin).parent.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
-    assert found, f"blender_ext.py not found under {Path(spec.origin).parent}"
-    return found[-1]
-
-
 def run_tool(*args, cwd=REPO_ROOT, timeout=300):
-    # blender_ext.py is a standalone script: it needs neither bpy nor a --blender binary.
-    proc = subprocess.run(
-        [sys.executable, str(blender_ext_tool()), *map(str, args)],
-        cwd=str(cwd), capture_output=True, text=True, timeout=timeout, check=False,
-    )
-    assert proc.returncode == 0, "blender_ext.py {} failed ({}):\n{}{}".format(
+    """``blender --command extension ARGS`` (Blender's own extension tool)."""
+    proc = run_blender("--command", "extension", *args, cwd=cwd, timeout=timeout)
+    assert proc.returncode == 0, "blender --command extension {} failed ({}):\n{}{}".format(
         " ".join(map(str, args)), proc.returncode, proc.stdout, proc.stderr)
     return proc
 

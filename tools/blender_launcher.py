@@ -158,10 +158,27 @@ class CliCommands:
         for _handle, known_id, execute in reversed(list(self.by_handle.values())):
             if known_id == cli_id:
                 return execute
-        return None
+        return builtin_command(cli_id)
 
     def ids(self):
-        return sorted({known_id for _handle, known_id, _execute in self.by_handle.values()})
+        recorded = {known_id for _handle, known_id, _execute in self.by_handle.values()}
+        return sorted(recorded | {cli_id for cli_id in BUILTIN_COMMANDS if builtin_command(cli_id)})
+
+
+# Commands Blender's own core add-ons register at startup, before this launcher records any.
+BUILTIN_COMMANDS = {"extension": ("bl_pkg", "cli_extension")}  # build, validate, install-file, ...
+
+
+def builtin_command(cli_id):
+    """Blender's own command ``cli_id`` (e.g. ``extension``) from its core add-on, or ``None``."""
+    module_name, function = BUILTIN_COMMANDS.get(cli_id, (None, None))
+    if module_name is None:
+        return None
+    import importlib
+    try:
+        return getattr(importlib.import_module(module_name), function, None)
+    except ImportError:
+        return None
 
 
 def extension_state(bpy, addon_utils):
