@@ -75,6 +75,16 @@ def bake_chunk(blender, scene, first, last, out_dir, bake_args, final=False):
     return first, last
 
 
+def default_blender():
+    """``$BLENDER``, else ``blender`` on PATH, else ``bin/blender`` beside this Python (``./dev setup``)."""
+    if os.environ.get("BLENDER"):
+        return os.environ["BLENDER"]
+    beside = os.path.join(os.path.dirname(sys.executable), "blender")
+    if shutil.which("blender") is None and os.access(beside, os.X_OK):
+        return beside
+    return "blender"
+
+
 def parse_args(argv):
     """(options, bake_args): this tool's options, and everything else after SCENE for the bake."""
     parser = argparse.ArgumentParser(prog="dask_bake.py", allow_abbrev=False,
@@ -84,12 +94,16 @@ def parse_args(argv):
     parser.add_argument("--frames", required=True, type=_frames, metavar="A-B")
     parser.add_argument("--out", required=True, metavar="DIR")
     parser.add_argument("--chunk", type=int, default=8, metavar="N", help="frames per task (default 8)")
-    parser.add_argument("--blender", default="blender", metavar="PATH", help="Blender on the workers")
+    parser.add_argument("--blender", default=default_blender(), metavar="PATH",
+                        help="Blender on the workers (default: $BLENDER, else blender on PATH, else the "
+                             "Blender launcher beside this Python, as ./dev setup writes it)")
     options, rest = parser.parse_known_args(argv)
     if not rest or rest[0].startswith("-"):
         parser.error("SCENE.blend is required, before any bake option")
     if options.chunk < 1:
         parser.error(f"--chunk must be ≥ 1, got {options.chunk}")
+    if options.scheduler[0] == "local" and shutil.which(options.blender) is None:
+        parser.error(f"Blender {options.blender!r} is not found on this machine: give --blender PATH")
     options.scene, bake_args = rest[0], rest[1:]
     return options, bake_args
 

@@ -86,3 +86,25 @@ def test_a_failed_chunk_fails_the_job_and_names_it(pool, tmp_path, capsys):
 def test_usage_errors(argv, message, capsys):
     assert load_dask_bake().main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_blender_defaults_to_the_launcher_beside_this_python(monkeypatch, tmp_path):
+    """On a fresh clone (no ``blender`` on PATH) the README's command line finds ``.venv/bin/blender``;
+    with none anywhere, a local cluster is refused before it starts, naming ``--blender``."""
+    dask_bake = load_dask_bake()
+    monkeypatch.delenv("BLENDER", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no blender on PATH
+    beside = str(BLENDER)
+    monkeypatch.setattr(dask_bake.sys, "executable", str(tmp_path / "python"))
+    assert dask_bake.default_blender() == "blender"  # nothing beside that Python either
+    (tmp_path / "blender").write_text("#!/bin/sh\n")
+    (tmp_path / "blender").chmod(0o755)
+    monkeypatch.setenv("PATH", str(tmp_path / "nowhere"))
+    assert dask_bake.default_blender() == str(tmp_path / "blender")
+    monkeypatch.setenv("BLENDER", beside)
+    assert dask_bake.default_blender() == beside
+    monkeypatch.delenv("BLENDER")
+    with pytest.raises(SystemExit) as refused:
+        dask_bake.parse_args(["--scheduler", "local:1", "--blender", "no-such-blender", "pool.blend",
+                              "--frames", "1-2", "--out", str(tmp_path / "out")])
+    assert refused.value.code == 2
