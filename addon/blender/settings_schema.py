@@ -48,7 +48,8 @@ class Field:
     line; a bool that defaults to True is switched off with ``off_flag``); label: how messages name
     it; low/high: inclusive limits (numbers); allow_none: None is a valid value (meaning: the
     scene's); pixels: it changes a bake's pixels (part of every frame's fingerprint); stage: which
-    stage reads it (``roles``, ``frame``, ``draw``, ``output``, ``job``, ``report``); panel: the
+    stage reads it (``roles``, ``frame``, ``draw``, ``output``, ``job``, ``report``, ``preview``: the viewport's
+    display only, ``commands=()``); panel: the
     Caustics panel property's options (None: not on the panel).
     """
 
@@ -140,6 +141,14 @@ FIELDS = (
        "dimmer caustics (default: its material's volume, else 0)", metavar="R,G,B", allow_none=True, stage="draw"),
     _f("anisotropy", "float", None, "Henyey–Greenstein g of the scattering, in (-1, 1) (default: its material's, "
        "else 0: isotropic; water ≈ 0.8–0.9)", metavar="G", low=-1.0, high=1.0, allow_none=True, stage="draw"),
+    # The live preview only (no command takes them: the panel's rows, read by ``ui.viewport``).
+    _f("preview_shafts", "bool", True, "", commands=(), flag=None, stage="preview",
+       panel={"name": "Light Shafts", "description": "Draw the light shafts of a scattering water (its material's "
+                                                     "Principled Volume) over the caustics in the viewport"}),
+    _f("shaft_strength", "float", 1.0, "", commands=(), flag=None, low=0.0, stage="preview",
+       label="shaft strength",
+       panel={"name": "Shaft Strength", "soft_max": 10.0, "precision": 2, "redraw": True,
+              "description": "Multiplies the light shafts drawn in the viewport (1: physical, W·m⁻²·sr⁻¹)"}),
     _f("force", "force", (), "run planner stages even where they change nothing: " + ", ".join(FORCEABLE)
        + ", or all", metavar="STAGE,…"),
     _f("explain", "bool", False, "print each frame's plan (what ran, what was left out and why)", stage="job"),

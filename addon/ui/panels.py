@@ -75,7 +75,7 @@ class CAUSTICS_PT_settings(_Caustics, bpy.types.Panel):
         layout = _columns(self.layout, props,
                           ("light", "light_scale", "ior", "mode", ("ambient", "Ambient K_a (W/m²)")),
                           ("normals", "refine", "refine_adaptive"), ("shadows", "shadow_tolerance", "reflections"),
-                          ("preview_strength", "preview_scale"))
+                          ("preview_strength", "preview_scale"), ("preview_shafts", "shaft_strength"))
         layout.operator("caustics.preview_snapshot", icon="IMAGE_DATA")
 
 

@@ -168,3 +168,31 @@ def blit(image, additive):
         program.set("alpha_scale", 0.0 if additive else 1.0)
         program.set("overlay", image)
         resources.fullscreen_batch().draw(program.shader)
+
+
+def preview_shafts_program():
+    """Adds the light shafts' texture (``gpu_backend.shafts.ShaftPass``) times a strength into the
+    bound target, bilinear from the shafts' size (``scale``: shaft pixels per target pixel)."""
+    def make():
+        return shaders._fullscreen_spec("preview shafts", "preview_shafts_frag",
+                                        (("VEC2", "scale"), ("FLOAT", "strength")), ("shafts",))
+    return shaders._cached(("preview_shafts",), make)
+
+
+def blit_shafts(texture, scale, strength):
+    """Add ``strength`` × the shafts ``texture`` (RGB radiance, W·m⁻²·sr⁻¹, ``scale`` = its pixels
+    per target pixel, per axis) into the bound framebuffer, alpha left as it is (the viewport's and
+    the offscreen image alike: the shafts lie over the receivers and the empty water)."""
+    import gpu
+
+    program = preview_shafts_program()
+    with resources.saved_state():
+        gpu.state.depth_test_set("NONE")
+        gpu.state.depth_mask_set(False)
+        gpu.state.face_culling_set("NONE")
+        gpu.state.blend_set("ADDITIVE_PREMULT")
+        program.bind()
+        program.set("scale", tuple(float(s) for s in scale))
+        program.set("strength", float(strength))
+        program.set("shafts", texture)
+        resources.fullscreen_batch().draw(program.shader)

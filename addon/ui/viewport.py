@@ -59,16 +59,18 @@ SHADING_TYPES = ("SOLID", "MATERIAL")
 class PreviewOptions:
     """Display settings: ``strength`` multiplies the caustic term, ``mode`` (vector/intensity) how E
     is resolved, ``preview_scale`` the fraction of the viewport's pixels per side drawn while
-    things move."""
+    things move, ``shafts`` whether the light shafts are drawn."""
 
     strength: float = 1.0
     mode: str = "vector"
     preview_scale: float = 0.25
+    shafts: bool = True  # the light shafts of a scattering water (``preview_shafts``; their strength is read per blit)
 
     @classmethod
     def from_scene(cls, scene):
         props = scene.caustic_volumes
-        return cls(float(props.preview_strength), props.mode, float(props.preview_scale))
+        return cls(float(props.preview_strength), props.mode, float(props.preview_scale),
+                   bool(props.preview_shafts))
 
     @property
     def uv_resolution(self):
@@ -103,10 +105,18 @@ class _ViewEntry:
 
         self.image_pass = ReceiverImagePass()
         self.image = None
+        self.shafts = None  # (texture, scale) of the light shafts drawn with ``image``, or None
+        self.shaft_pass = None  # a gpu_backend.shafts.ShaftPass, made on first use
         self.key = None
         self.quality = None
         self.serial = None
         self.changed_at = 0.0
+
+    def free(self):
+        self.image_pass.free()
+        if self.shaft_pass is not None:
+            self.shaft_pass.free()
+        self.shaft_pass = self.shafts = None
 
 
 def world_view(view_matrix, projection_matrix, width, height):
@@ -166,7 +176,7 @@ class PreviewRenderer:
         props = scene.caustic_volumes
         key = (scene.name, float(scene.frame_current_final), self.generation, bool(playing),
                tuple(v for k, v in scene_options_from_props(props).items() if k != "mode"),  # mode: drawing only
-               props.light.name if props.light is not None else "")
+               props.light.name if props.light is not None else "", bool(props.preview_shafts))
         if key == self._state_key:
             return self._state
         previous = self._state
@@ -176,6 +186,7 @@ class PreviewRenderer:
             scene_setup = pipeline.setup(scene, scene_settings_from_scene(scene, **(PLAYBACK if playing else {})),
                                          views=True)
             self._watch(scene, scene_setup.roles)
+            scene_setup = shafts_setup(scene_setup, bool(props.preview_shafts))
             state = pipeline.prepare(depsgraph, scene_setup, scene.frame_current, previous)
         except CausticInputError as error:
             self.status = str(error)
@@ -266,11 +277,17 @@ class PreviewRenderer:
                 path = SCREEN
             entry.image = self._receiver_image(state, entry, wview, caustics, visible, options, ambient, timing,
                                                timed)
+            entry.shafts = self._shafts(state, entry, wview, 1.0 if chosen == FULL else options.preview_scale,
+                                        options, timing, timed)
             entry.key, entry.quality, entry.serial = key, chosen, self._serial
         clock = time.perf_counter()
         from .preview_gpu import blit
 
         blit(entry.image, additive)
+        if entry.shafts is not None:
+            from .preview_gpu import blit_shafts
+
+            blit_shafts(*entry.shafts, float(scene.caustic_volumes.shaft_strength))
         if timed:
             _sync()
         _lap(timing, "copy", clock)
@@ -284,7 +301,7 @@ class PreviewRenderer:
         if entry is None:
             entry = self._views[target] = _ViewEntry()
             while len(self._views) > VIEW_ENTRIES:
-                self._views.popitem(last=False)[1].image_pass.free()
+                self._views.popitem(last=False)[1].free()
         self._views.move_to_end(target)
         return entry
 
@@ -303,6 +320,25 @@ class PreviewRenderer:
             timing[stage] = timing.get(stage, 0.0) + seconds
         coverage = renderer.gbuffer.targets(width, height)[0][1]
         return ScreenCaustics(result.texture, coverage, (width / wview.width, height / wview.height)), result.drawn
+
+    @staticmethod
+    def _shafts(state, entry, wview, scale, options, timing, timed):
+        """The light shafts of a scattering water in this view at ``scale`` × its size, drawn by
+        the render's own ``gpu_backend.shafts.ShaftPass`` (radiance, W·m⁻²·sr⁻¹, ending at the
+        receivers and occluders): (texture, scale per axis), or None (shafts off, no scattering)."""
+        medium = getattr(state, "medium", None)
+        if not options.shafts or medium is None or not medium.scatters or not len(state.beams):
+            return None
+        from ..gpu_backend.shafts import ShaftPass
+
+        clock = time.perf_counter()
+        width = int(np.clip(round(wview.width * scale), 1, MAX_TEXTURE_SIZE))
+        height = int(np.clip(round(wview.height * scale), 1, MAX_TEXTURE_SIZE))
+        entry.shaft_pass = entry.shaft_pass or ShaftPass()
+        result = entry.shaft_pass.render(state, View(wview.view_proj, shafts_eye(wview), width, height), medium,
+                                         water_surface_z(state), readback=False, timed=timed)
+        _lap(timing, "shafts", clock)
+        return result.texture, (width / wview.width, height / wview.height)
 
     def uv_missing(self, scene):
         """True when the current frame state has no UV-space textures for the scene's settings."""
@@ -353,11 +389,44 @@ class PreviewRenderer:
     def free(self):
         """Drop every GPU object this renderer holds (frame state, images, batches)."""
         for entry in self._views.values():
-            entry.image_pass.free()
+            entry.free()
         self._views.clear()
         self._occluder_batch = None
         self._set_state(None)
         self._state_key = None
+
+
+def water_surface_z(state):
+    """The water's mean plane (m, water space), where the shafts' view rays enter the water (as
+    ``render``'s)."""
+    return float(np.mean(state.scene.water.vertices[:, 2]))
+
+
+def shafts_eye(view):
+    """The eye the shafts' view rays are counted from: the view's own for a perspective view; for
+    an orthographic one, whose eye ``world_view`` puts a clip range behind the view, its point on
+    the near clipping plane (where the rays start: the water between that made-up eye and the near
+    plane would dim the shafts; a camera's eye is then 1 clip start, e.g. 1 cm, nearer the scene
+    than ``render``'s)."""
+    from ..gpu_backend.shafts import is_orthographic, near_distance, view_direction
+
+    eye = np.asarray(view.eye, dtype=np.float64)
+    if not is_orthographic(view.view_proj):
+        return eye
+    forward = view_direction(view.view_proj)
+    return eye + float(near_distance(view.view_proj, eye[None], forward[None])[0]) * forward
+
+
+def shafts_setup(scene_setup, shafts):
+    """``scene_setup`` for a preview that draws light shafts (``shafts``) in a scattering water:
+    its beams that reach no receiver are kept (they light the water), as ``render``'s shaded and
+    shafts passes keep them; otherwise as it is (today's frame states)."""
+    if not shafts or not scene_setup.medium.scatters:
+        return scene_setup
+    from dataclasses import replace
+
+    force = tuple(sorted(set(scene_setup.settings.force) | {"unreached"}))
+    return replace(scene_setup, settings=replace(scene_setup.settings, force=force))
 
 
 def _lap(timing, stage, since):
@@ -401,7 +470,8 @@ def camera_matrices(camera, depsgraph, width, height):
 
 def snapshot(context, filepath, width=None, height=None, renderer=None):
     """Render the preview path offscreen from the scene camera (full resolution) into ``filepath``
-    (EXR: R·(K_a + strength·E)/π, W·m⁻²·sr⁻¹). Returns (image (H, W, 3), ``DrawStats``)."""
+    (EXR: R·(K_a + strength·E)/π, W·m⁻²·sr⁻¹, plus shaft strength × the light shafts of a
+    scattering water when they are on). Returns (image (H, W, 3), ``DrawStats``)."""
     from ..blender.settings import RenderSettings, render_size
     from ..core.io.image_io import write_exr
     from ..gpu_backend import GPUUnavailable, require_gpu, resources
