@@ -230,11 +230,11 @@ def _blocked_below(state, rows, index):
 def _draw_uv_exact(state, index, resolution, backend, medium=None):
     receiver = state.receivers[index]
     started = time.perf_counter()
-    if backend == "gpu" and medium is None:  # the GPU footprint splat has no absorption: the CPU integrates it
+    if backend == "gpu":  # the footprint splat, absorbing per channel through the medium
         from .gpu_backend.footprints_gpu import integrate_texels_gpu
 
         result = integrate_texels_gpu(state.beams, receiver.uv, receiver.positions, receiver.normals,
-                                      resolution, resolution, state=state, receiver=index)
+                                      resolution, resolution, state=state, receiver=index, medium=medium)
     else:
         rows = np.sort(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows)
         arrays = (state.beams.subset(rows), receiver.uv, receiver.positions, receiver.normals, resolution, resolution)

@@ -18,6 +18,18 @@ float weight_at(vec2 x)
                        v_dir.xyz, v_n2.z);
 }
 
+/* The flux of a piece at texel point x: through an absorbing medium (ABSORB) per channel times
+ * exp(-sigma_t L(x)), L the pair's affine path fit (v_abs); else in the first channel alone. */
+vec4 deposit(float flux, vec2 x)
+{
+#ifdef ABSORB
+  float len = max(dot(v_abs.xy, x) + v_abs.z, 0.0);
+  return vec4(flux * exp(-extinction.xyz * len), 0.0);
+#else
+  return vec4(flux, 0.0, 0.0, 0.0);
+#endif
+}
+
 void main()
 {
   vec2 org = floor(gl_FragCoord.xy);
@@ -36,12 +48,13 @@ void main()
     float mass = v_fp1.w * (tent_cdf(t1, v_fp1) - tent_cdf(t0, v_fp1))
                + v_seg0.w * (tent_cdf(t1, v_seg0) - tent_cdf(t0, v_seg0))
                + v_seg1.w * (tent_cdf(t1, v_seg1) - tent_cdf(t0, v_seg1));
-    if (v_n2.y > 0.5) mass *= weight_at(v_fp0.xy + 0.5 * (t0 + t1) * u);  /* the piece's middle */
-    out_flux = vec4(v_fp2.z * mass, 0.0, 0.0, 0.0);
+    vec2 middle = v_fp0.xy + 0.5 * (t0 + t1) * u;  /* the piece's middle */
+    if (v_n2.y > 0.5) mass *= weight_at(middle);
+    out_flux = deposit(v_fp2.z * mass, middle);
     return;
   }
   if (v_fp2.w > 1.5) {
-    out_flux = vec4(v_fp2.z, 0.0, 0.0, 0.0);
+    out_flux = deposit(v_fp2.z, vec2(0.0));  /* a point: v_abs holds its path alone */
     return;
   }
   vec2 poly[MAXV];
@@ -54,6 +67,7 @@ void main()
   n = clip_poly(poly, n, vec2(0.0, 1.0), vec2(0.0, -1.0), 0.0);
   float area = poly_area(poly, n);
   if (area == 0.0) discard;
-  if (v_n2.y > 0.5) area *= weight_at(poly_centroid(poly, n) + org);  /* at the piece's centroid */
-  out_flux = vec4(v_fp2.z * area, 0.0, 0.0, 0.0);
+  vec2 mid = poly_centroid(poly, n) + org;
+  if (v_n2.y > 0.5) area *= weight_at(mid);  /* at the piece's centroid */
+  out_flux = deposit(v_fp2.z * area, mid);
 }

@@ -16,7 +16,12 @@
  * REACH (underwater shadows on receiver 'receiver'): the kept flux times the pair's uniform lit
  * share, core/footprints.py lit_factor: w_k = sum_i b_i(beta_k) [z_k >= h_i - reach_bias] at the
  * kept polygon's corners (z_k where their rays meet the plane), averaged over its fan triangles
- * by area; exactly 1 where nothing is blocked. */
+ * by area; exactly 1 where nothing is blocked.
+ * ABSORB (an absorbing medium, issue 23): each kept corner's refracted path in the water,
+ * L = (z_top(beta) - z)·|(s(beta), 1)| (z_top the corners' water heights interpolated, as the point
+ * kernel's surface height), is fitted by an affine L(x) = g.x + c0 over the footprint's corners in
+ * texel coordinates (least squares: exact where L is affine, e.g. parallel rays; a line's fit for
+ * a collapsed segment, the mean for a point): v_abs = (g, c0, 0). */
 void fetch_triangle(int r, out vec4 r0, out vec4 r1, out vec4 r2, out vec4 r3, out vec4 r4, out vec4 r5,
                     out vec4 r6)
 {
@@ -68,7 +73,34 @@ void emit_nothing()
   gl_Position = vec4(2.0, 2.0, 0.0, 1.0);  /* all four corners on one point off screen */
   v_fp0 = vec4(0.0); v_fp1 = vec4(0.0); v_fp2 = vec4(0.0); v_tri0 = vec4(0.0); v_tri1 = vec4(0.0);
   v_seg0 = vec4(0.0); v_seg1 = vec4(0.0);
-  v_n0 = vec4(0.0); v_n1 = vec4(0.0); v_n2 = vec4(0.0); v_dir = vec4(0.0);
+  v_n0 = vec4(0.0); v_n1 = vec4(0.0); v_n2 = vec4(0.0); v_dir = vec4(0.0); v_abs = vec4(0.0);
+}
+
+/* v_abs of the footprint corners fp (texel coordinates) and their paths len: the least-squares
+ * affine L(x) = g.x + c0; along u only when the corners are collinear (collapsed: segment, point). */
+vec4 path_fit(vec2 fp[MAXV], float len[MAXV], int nb, bool collinear, vec2 u)
+{
+  vec2 m = vec2(0.0);
+  float lm = 0.0;
+  for (int i = 0; i < nb; i++) { m += fp[i]; lm += len[i]; }
+  m /= float(nb);
+  lm /= float(nb);
+  mat2 a = mat2(0.0);
+  vec2 r = vec2(0.0);
+  float tt = 0.0, tl = 0.0;
+  for (int i = 0; i < nb; i++) {
+    vec2 d = fp[i] - m;
+    a += outerProduct(d, d);
+    r += d * (len[i] - lm);
+    float t = dot(d, u);
+    tt += t * t;
+    tl += t * (len[i] - lm);
+  }
+  vec2 g = vec2(0.0);
+  float det = determinant(a);
+  if (!collinear && abs(det) > 1e-12 * max(a[0][0] * a[1][1], 1e-30)) g = inverse(a) * r;
+  else if (tt > 0.0) g = u * (tl / tt);
+  return vec4(g, lm - dot(g, m), 0.0);
 }
 
 void main()
@@ -116,6 +148,7 @@ void main()
 #endif
 
   vec2 fp[MAXV];
+  float len[MAXV];
   vec2 lo = vec2(1e30), hi = vec2(-1e30), centre = vec2(0.0);
   for (int i = 0; i < nb; i++) {
     vec2 w = beta[i];
@@ -124,6 +157,7 @@ void main()
     float z = (c - dot(n.xy, oo)) / max(rise.x + w.x * (rise.y - rise.x) + w.y * (rise.z - rise.x), MIN_FACING);
     vec3 x = vec3(oo + z * ss, z);
     fp[i] = vec2(dot(r1.xyz, x) + r1.w, dot(r2.xyz, x) + r2.w);
+    len[i] = max(dot(vec3(1.0 - w.x - w.y, w.x, w.y), t3.xyz) - z, 0.0) * length(vec3(ss, 1.0));
     lo = min(lo, fp[i]); hi = max(hi, fp[i]);
     centre += fp[i];
 #ifdef REACH
@@ -165,6 +199,7 @@ void main()
     lo = floor(centre);
     hi = lo + 1.0;
     kind = 2.0;
+    v_abs = vec4(0.0, 0.0, path_fit(fp, len, nb, true, vec2(0.0)).z, 0.0);
     weight = is_smooth ? power * smooth_weight(centre, c0, c1, c2, n0, n1, n2, toward, facet) : power;
   }
   else if (abs(area) <= ulps * extent) {
@@ -182,6 +217,7 @@ void main()
     }
     vec2 origin = fp[ia];
     vec2 u = (fp[ib] - origin) / reach;
+    v_abs = path_fit(fp, len, nb, true, u);
     float t[MAXV];
     for (int i = 0; i < nb; i++) t[i] = dot(fp[i] - origin, u);
     vec4 tents[3];
@@ -217,6 +253,7 @@ void main()
     fp[0] = vec2(t0, t1);
   }
   else {
+    v_abs = path_fit(fp, len, nb, false, vec2(0.0));
     vec2 cut[MAXV];
     for (int i = 0; i < nb; i++) cut[i] = fp[i];
     int nc = clip_to_triangle(cut, nb, c0, c1, c2, orient);

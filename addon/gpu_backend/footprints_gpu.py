@@ -13,7 +13,11 @@ pair the CPU's ``lit_factor``. Smooth-shaded triangles: each fragment's piece (f
 triangle ∩ texel) is weighted by the smooth-shading weight at its centroid, as the CPU's
 ``_deposit_weighted``; sub-beams on tilted planes: the CPU's ``split_counts`` expand each pair
 into its sub-beams' instances (the beam index's high part carries the sub-beam). The CPU's
-further centroid weights (``integrate_texels(weights=…)``) have no GPU twin yet.
+further centroid weights (``integrate_texels(weights=…)``) have no GPU twin, but one: an
+absorbing medium (``medium``, issue 23), where each piece's flux is times exp(−σ_t·L) per channel
+at the piece's centroid, L the pair's affine fit of its kept corners' refracted paths in texel
+coordinates (``footprint_vert.glsl`` ABSORB; exact where L is affine over the footprint, as on
+flat water; the CPU instead takes L at each clipped footprint's centroid, docs/medium.md).
 """
 
 from dataclasses import replace
@@ -46,13 +50,16 @@ MAX_PAIRS = LIST_WIDTH * 4096  # instances per draw
 
 
 def integrate_texels_gpu(beams, uv, positions, normals, width, height, pair_budget=1_000_000, state=None,
-                         receiver=None, tolerance=SPLIT_TOLERANCE, smooth=True):
+                         receiver=None, tolerance=SPLIT_TOLERANCE, smooth=True, medium=None):
     """``core.footprints.integrate_texels`` with the per-pair work and the texel coverage on the GPU
     (``TexelIntegral``, per unit light colour). ``state``: the ``FrameState`` these beams are (all)
     of, whose beam textures are reused; default: a state made for them. ``receiver``: the index of
     the receiver these triangles are in ``state.receivers``, for the state's underwater shadows
     (the CPU's ``blocked_below = state.reach.corner_heights(all, receiver)``); None: none.
-    ``tolerance``, ``smooth``: as the CPU's (sub-beams; the smooth-shading weight)."""
+    ``tolerance``, ``smooth``: as the CPU's (sub-beams; the smooth-shading weight). ``medium``: a
+    ``core.water.medium.Medium`` absorbing along the beams (None or clear: none); then the result
+    is a ``medium.AbsorbedTexels`` (irradiance per channel, (H·W, 3)), as the CPU's
+    ``integrate_texels_absorbed``, in one pass for all three channels."""
     from ..core.frame_state import FrameState
 
     require_gpu()
@@ -67,9 +74,16 @@ def integrate_texels_gpu(beams, uv, positions, normals, width, height, pair_budg
     if receiver is not None and state.reach is not None:
         shadow = (float(receiver), reach_bias(positions))
     splat = shared("footprints", FootprintSplat)
+    extinction = None if medium is None or medium.clear else np.asarray(medium.extinction, dtype=np.float64)
     flux, pairs = splat.run(frame_gpu(state).beam_chunks(), beams, planes, width, height, pair_budget, shadow,
-                            tolerance)
-    return texel_means(planes, flux, width, height, pairs)
+                            tolerance, extinction)
+    if extinction is None:
+        return texel_means(planes, flux, width, height, pairs)
+    from ..core.water.medium import AbsorbedTexels
+
+    channels = [texel_means(planes, flux[:, c], width, height, pairs) for c in range(3)]
+    return AbsorbedTexels(np.stack([r.irradiance for r in channels], axis=1), channels[0].patch_area,
+                          np.array([r.flux for r in channels]), pairs)
 
 
 def pack_triangles(planes):
@@ -112,8 +126,9 @@ class FootprintSplat:
         return texture, resources.framebuffer((texture,))
 
     @staticmethod
-    def program(reach=False):
-        """The splat's shader; ``reach``: with the underwater shadows (``receiver``, ``reach_bias``)."""
+    def program(reach=False, absorb=False):
+        """The splat's shader; ``reach``: with the underwater shadows (``receiver``, ``reach_bias``);
+        ``absorb``: through an absorbing medium (``extinction``: σ_t per channel, 1/m)."""
         def make():
             import gpu
 
@@ -121,10 +136,11 @@ class FootprintSplat:
                        ("TRI_TEXELS", str(TRI_TEXELS)), ("TRI_TEX_WIDTH", str(TRI_TEX_WIDTH)), ("MAXV", str(MAXV)),
                        ("MIN_FACING", f"{MIN_FACING:.9e}"), ("ROUNDING", f"{ROUNDING:.9e}"),
                        ("MAX_SPLIT", str(MAX_SPLIT)))
-            spec = shaders._Spec("footprint splat", defines + ((("REACH", "1"),) if reach else ()))
-            iface = gpu.types.GPUStageInterfaceInfo(f"cv_footprint_iface_{int(reach)}")
+            spec = shaders._Spec("footprint splat", defines + ((("REACH", "1"),) if reach else ())
+                                 + ((("ABSORB", "1"),) if absorb else ()))
+            iface = gpu.types.GPUStageInterfaceInfo(f"cv_footprint_iface_{int(reach)}{int(absorb)}")
             for name in ("v_fp0", "v_fp1", "v_fp2", "v_tri0", "v_tri1", "v_seg0", "v_seg1", "v_n0", "v_n1", "v_n2",
-                         "v_dir"):
+                         "v_dir", "v_abs"):
                 iface.flat("VEC4", name)
             spec.info.vertex_in(0, "VEC2", "corner")
             spec.info.vertex_out(iface)
@@ -132,6 +148,8 @@ class FootprintSplat:
             if reach:
                 spec.push("FLOAT", "receiver")
                 spec.push("FLOAT", "reach_bias")
+            if absorb:
+                spec.push("VEC4", "extinction")
             for slot, name in enumerate(("beams", "tris", "pairs")):
                 spec.sampler(slot, "FLOAT_2D", name)
             spec.info.fragment_out(0, "VEC4", "out_flux")
@@ -139,7 +157,7 @@ class FootprintSplat:
             spec.info.vertex_source(lib + shaders.glsl("footprint_vert"))
             spec.info.fragment_source(lib + shaders.glsl("footprint_frag"))
             return spec
-        return shaders._cached(("footprint_splat", reach), make)
+        return shaders._cached(("footprint_splat", reach, absorb), make)
 
     def quad(self):
         if self._quad is None:
@@ -151,15 +169,17 @@ class FootprintSplat:
         self._quad = None
         self.targets.free()
 
-    def run(self, chunks, beams, planes, width, height, pair_budget, shadow=None, tolerance=SPLIT_TOLERANCE):
+    def run(self, chunks, beams, planes, width, height, pair_budget, shadow=None, tolerance=SPLIT_TOLERANCE,
+            extinction=None):
         """Flux per texel (H·W,) W of ``beams`` on the triangles of ``planes``, and the pairs drawn;
+        ``extinction``: (3,) σ_t 1/m of an absorbing medium, then the flux is (H·W, 3) per channel;
         ``chunks``: the beams' textures as ``FrameGPU.beam_chunks`` gives them; ``shadow``:
         (receiver id, bias m) for the underwater shadows in them, or None; ``tolerance``: the
         CPU's sub-beams on tilted planes (0: none)."""
         import gpu
 
         texture, framebuffer = self.targets(width, height)
-        program = self.program(shadow is not None)
+        program = self.program(shadow is not None, extinction is not None)
         pairs = 0
         with resources.saved_state(), framebuffer.bind():
             framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0))
@@ -171,6 +191,8 @@ class FootprintSplat:
             if shadow is not None:
                 program.set("receiver", float(shadow[0]))
                 program.set("reach_bias", float(shadow[1]))
+            if extinction is not None:
+                program.set("extinction", (*(float(v) for v in extinction), 0.0))
             for start, stop, beam_tex in chunks:
                 part = beams if (start, stop) == (0, len(beams)) else beams.subset(slice(start, stop))
                 program.set("beams", beam_tex)
@@ -185,8 +207,10 @@ class FootprintSplat:
                             program.set("pairs", pair_tex)
                             self.quad().draw_instanced(program.shader, instance_count=len(instances[0]))
                         pairs += len(beam_idx)
-        flux = resources.read_texture(texture, height, width)[..., 0]
-        return flux.astype(np.float64).ravel(), pairs
+        flux = resources.read_texture(texture, height, width)
+        if extinction is not None:
+            return flux[..., :3].astype(np.float64).reshape(-1, 3), pairs
+        return flux[..., 0].astype(np.float64).ravel(), pairs
 
 
 def _sub_beam_instances(beams, planes, beam_idx, tri_idx, tolerance, limit):
