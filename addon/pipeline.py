@@ -81,7 +81,8 @@ def prepare(depsgraph, scene_setup, frame, previous=None, data=None):
     """
     options = FrameOptions.from_settings(scene_setup.settings)
     if scene_setup.medium.scatters and getattr(scene_setup.settings, "render_pass", None) in ("shaded", "shafts"):
-        options = replace(options, force=options.force | {"unreached"})  # beams light the water, not only receivers
+        options = replace(options, force=options.force | {"unreached", "underwater"})  # beams light the water
+        # (not only receivers), and any underwater object shadows it
     if data is None:
         data = read_frame(depsgraph, scene_setup)
     state = build_frame_state(data, options, frame, previous)

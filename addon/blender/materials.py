@@ -22,6 +22,12 @@ Receivers without a material get a new Principled material; a material that othe
 too is copied for the receiver (each receiver has its own bake); materials without nodes
 (Blender 4.5) get nodes. ``unlink_bakes`` undoes each of these. ``link_bakes`` unlinks first,
 so linking twice adds nothing twice.
+
+A bake with ``--volume`` (``blender.vdb``) also gets a Volume object, ``VOLUME_OBJECT``, loading
+its ``volume/FFFF.vdb`` files as a sequence, with a material whose Principled Volume has density 0
+(the water's own volume shader attenuates) and emits the grid ``scatter`` (σ_s·φ/(4π), the
+isotropic single-scattered radiance per metre) times the same k (1/η² seen through the water,
+else 1): Cycles and EEVEE render the light shafts from it (approximations: docs/medium.md).
 """
 
 import json
@@ -37,6 +43,7 @@ from .scene import scene_ior
 
 FRAME_LABEL = "Caustic Volumes"
 TAG = "caustic_volumes"  # custom property on what link_bakes adds: nodes (1), images (1), materials (dict)
+VOLUME_OBJECT = "Caustic Volume"  # the Volume object of a bake's --volume files
 
 
 @dataclass
@@ -52,6 +59,7 @@ class LinkReport:
     uv_maps: dict = field(default_factory=dict)  # receiver → UV map sampled
     created: list = field(default_factory=list)  # materials made or copied for receivers
     warnings: list = field(default_factory=list)
+    volume: str = ""  # the Volume object made for the bake's --volume files ("" without them)
 
 
 def read_bake_record(bake_dir):
@@ -127,7 +135,47 @@ def link_bakes(scene, bake_dir, through_water=None):
         for material in _receiver_materials(obj, report):
             _add_nodes(material, image, None, first, last, report.strength, through_water, projection)
             report.materials[obj.name].append(material.name)
+    report.volume = link_volume(scene, bake_dir, record, first, last, report.strength * math.pi)
     return report
+
+
+def link_volume(scene, bake_dir, record, first, last, k=1.0):
+    """Add the bake's ``--volume`` files (frames ``first``–``last``) to ``scene`` as the Volume
+    object ``VOLUME_OBJECT`` emitting k·σ_s·φ/(4π) (module docstring); returns its name, or ""
+    when the bake has no volume. ``CausticInputError`` when its first file is missing."""
+    from .vdb import VOLUME_FOLDER
+
+    if not any(f.get("volume") for f in record["frames"]):
+        return ""
+    path = os.path.join(bake_dir, VOLUME_FOLDER, f"{first:04d}.vdb")
+    if not os.path.isfile(path):
+        raise CausticInputError(f"the bake's volume file '{path}' is missing")
+    volume = bpy.data.volumes.new(VOLUME_OBJECT)
+    volume.filepath = path
+    volume.is_sequence = last > first
+    volume.frame_start, volume.frame_duration, volume.frame_offset = first, last - first + 1, first - 1
+    volume[TAG] = 1
+    material = bpy.data.materials.new(VOLUME_OBJECT)
+    if bpy.app.version < (5, 0, 0):
+        material.use_nodes = True
+    material[TAG] = {"created": "volume"}
+    tree = material.node_tree
+    for node in list(tree.nodes):
+        tree.nodes.remove(node)
+    output = tree.nodes.new("ShaderNodeOutputMaterial")
+    shader = tree.nodes.new("ShaderNodeVolumePrincipled")
+    attribute = tree.nodes.new("ShaderNodeAttribute")
+    attribute.attribute_name = "scatter"
+    shader.inputs["Density"].default_value = 0.0
+    shader.inputs["Emission Strength"].default_value = float(k)
+    tree.links.new(attribute.outputs["Color"], shader.inputs["Emission Color"])
+    tree.links.new(shader.outputs["Volume"], output.inputs["Volume"])
+    attribute.location, shader.location, output.location = (-400, 0), (-150, 0), (200, 0)
+    volume.materials.append(material)
+    obj = bpy.data.objects.new(VOLUME_OBJECT, volume)
+    obj[TAG] = 1
+    scene.collection.objects.link(obj)
+    return obj.name
 
 
 def _projected_receivers(scene, record, bake_dir, first, report):
@@ -162,6 +210,16 @@ def unlink_bakes(scene):
     Returns the names of the materials restored or removed.
     """
     touched = []
+    for obj in [o for o in scene.objects if o.type == "VOLUME" and o.get(TAG)]:  # link_volume's
+        volume = obj.data
+        bpy.data.objects.remove(obj)
+        if volume.users == 0:
+            materials = [m for m in volume.materials if m is not None and m.get(TAG)]
+            bpy.data.volumes.remove(volume)
+            for material in materials:
+                touched.append(material.name)
+                if material.users == 0:
+                    bpy.data.materials.remove(material)
     for obj in scene.objects:
         for index in reversed(range(len(obj.material_slots))):
             material = obj.material_slots[index].material

@@ -18,6 +18,7 @@ from ..core.frame_spec import frame_spec, is_frame_spec, parse_frame_spec
 from ..core.occlusion.shadows import S_MIN
 from ..core.planning.plan import FORCEABLE, parse_force
 from ..core.receivers.cpu_irradiance import MODES
+from ..core.water.volume_grid import DEFAULT_VOXEL
 
 COMMANDS = ("bake", "render", "report")
 SCENE = COMMANDS  # what every command shares (and the viewport preview reads from the panel)
@@ -181,6 +182,11 @@ FIELDS = (
               "description": "With point sampling: average N×N points per baked texel (N² times the work)"}),
     _f("previews", "bool", True, "", commands=("bake",), flag=None, off_flag="--no-previews", pixels=True,
        stage="output"),
+    _f("volume", "bool", False, "also write each frame's light in the water as an OpenVDB file (volume/FFFF.vdb: "
+       "grids fluence, W/m², and scatter = σ_s·fluence/4π) for Cycles/EEVEE; `link` adds it as a Volume object",
+       commands=("bake",), stage="output"),
+    _f("volume_voxel", "float", DEFAULT_VOXEL, f"voxel size of --volume in metres (default {DEFAULT_VOXEL:g})",
+       commands=("bake",), metavar="M", label="volume voxel", low=1e-3, high=100.0, stage="output"),
     _f("projector", "bool", False, "light the receivers without a UV map through a projector map (one horizontal "
        "caustic map at their depth; `link` projects it in their materials)", commands=("bake",), pixels=True,
        stage="roles"),

@@ -17,13 +17,14 @@ frames over worker processes (``settings.workers``).
 
 import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 
 from ..blender.scene import blend_filepath
 from ..blender.settings import REPORT_FILE, BakeSettings, check_bake, receiver_folders
 from ..blender.settings_schema import pixel_fields
+from ..blender.vdb import VOLUME_FOLDER, require_openvdb, write_volume
 from ..core.errors import CausticInputError
 from ..core.io.image_io import TEMP_PREFIX, png16_counts, write_exr, write_png, write_png16
 from ..core.io.plain_json import plain
@@ -31,6 +32,7 @@ from ..core.planning.diagnosis import check_float32_range, fits_float32, unlit_r
 from ..core.planning.fingerprint import fingerprint
 from ..core.planning.plan import choose_mode
 from ..core.receivers.projector import PROJECTOR
+from ..core.water.volume_grid import bake_volume
 from ..gpu_backend import choose_backend, gpu_status
 from ..pipeline import UVImage, draw_uv, frame_restored, prepare, reaches, read_frame, setup
 from . import bake_records
@@ -71,9 +73,16 @@ class BakeJob:
         settings = self.settings
         check_bake(settings)
         scene = self.context.scene
+        if settings.volume:
+            require_openvdb()  # before any file is written
         self.scene_setup = setup(scene, settings)
         roles = self.scene_setup.roles
         map_name = [PROJECTOR] if roles.projected else []  # the projector map's folder: checked for clashes too
+        if settings.volume:  # and the volume's; its beams also those that reach no receiver (they light the water),
+            # with the underwater shadows wherever an object shadows the water (not only a receiver)
+            map_name.append(VOLUME_FOLDER)
+            force = tuple(sorted(set(settings.force) | {"unreached", "underwater"}))
+            self.scene_setup = replace(self.scene_setup, settings=replace(settings, force=force))
         self.folders = receiver_folders([o.name for o in roles.receivers] + map_name, settings.out_dir)
         report = BakeReport(scene=blend_filepath(), settings=asdict(settings), backend=settings.backend,
                             water=roles.water.name, light=roles.light.name,
@@ -187,6 +196,8 @@ class BakeJob:
             record = bake_frame(state, settings, report.backend, self.folders, written)
             record["stage_seconds"] = {"read": round(read_seconds, 4), **record["stage_seconds"]}
             record["warnings"] = list(state.warnings[len(self.scene_setup.roles.warnings):])
+            if settings.volume:
+                record["volume"] = bake_volume_file(state, settings, self.scene_setup.medium, self.folders, written)
         for warning in record["warnings"]:  # a repeated frame repeats its source's warnings too
             self.log(f"warning: frame {frame}: {warning}")
             report.warnings.append(f"frame {frame}: {warning}")
@@ -216,9 +227,13 @@ class BakeJob:
         receivers = {name: {**entry, "exr": entry["exr"].replace(f"{previous['frame']:04d}.exr", f"{frame:04d}.exr")}
                      for name, entry in previous["receivers"].items()}
         plan = {"reuse": f"inputs equal frame {previous['frame']}'s: its files, linked"}
+        volume = previous.get("volume")
+        if volume is not None:
+            volume = {**volume, "vdb": volume["vdb"].replace(f"{previous['frame']:04d}.vdb", f"{frame:04d}.vdb")}
         return {**{k: v for k, v in previous.items() if k not in ("files", "fingerprint", "seconds")},
                 "frame": frame, "receivers": receivers, "repeats": previous.get("repeats", previous["frame"]),
-                "timing": {}, "plan": plan, "warnings": list(previous.get("warnings", []))}
+                "timing": {}, "plan": plan, "warnings": list(previous.get("warnings", [])),
+                **({"volume": volume} if volume is not None else {})}
 
     def _failed(self, frame, error, written):
         files = [os.path.relpath(p, self.settings.out_dir) for p in written]
@@ -333,8 +348,22 @@ def frame_fingerprint(data, settings, backend, folders, medium=None):
     pixels = {k: getattr(settings, k) for k in pixel_fields("bake")}
     if medium is not None and not medium.clear:
         pixels["medium"] = (medium.absorption, medium.scattering, medium.anisotropy)
+    if getattr(settings, "volume", False):  # only then: bakes without it keep today's fingerprints
+        pixels["volume"] = float(settings.volume_voxel)
     return fingerprint(data.water, data.receivers, data.light, data.ior, data.space, pixels, backend,
                        folders, VERSION)
+
+
+def bake_volume_file(state, settings, medium, folders, written):
+    """``bake --volume``: the frame's fluence grid (``core.water.volume_grid``) written as
+    ``VOLUME_FOLDER/FFFF.vdb`` (``blender.vdb``); returns its bake.json entry (with its seconds)."""
+    started = time.perf_counter()
+    grid = bake_volume(state, settings.volume_voxel, medium)
+    path = os.path.join(settings.out_dir, folders.get(VOLUME_FOLDER, VOLUME_FOLDER), f"{state.frame:04d}.vdb")
+    entry = write_volume(path, grid, medium)
+    written.append(path)
+    entry["seconds"] = round(time.perf_counter() - started, 4)
+    return entry
 
 
 def bake_frame(state, settings, backend="cpu", folders=None, written=None):

@@ -218,7 +218,8 @@ def _link(args):
         names = [m for ms in report.materials.values() for m in ms]
         factor = f"1/(π·η²), η = {report.ior:g}: seen through the water" if report.through_water else "1/π"
         done = (f"linked frames {report.frames[0]}-{report.frames[1]} of {report.bake_dir} into {len(names)} "
-                f"material(s) ({', '.join(names)}), emission strength {report.strength:.6g} = {factor}")
+                f"material(s) ({', '.join(names)}), emission strength {report.strength:.6g} = {factor}"
+                + (f"; its volume as the object '{report.volume}'" if report.volume else ""))
     else:
         done = f"removed the bakes from {len(unlink_bakes(scene))} material(s)"
     out = os.path.abspath(args.save_as or args.blend)

@@ -419,13 +419,14 @@ def shafts_eye(view):
 
 def shafts_setup(scene_setup, shafts):
     """``scene_setup`` for a preview that draws light shafts (``shafts``) in a scattering water:
-    its beams that reach no receiver are kept (they light the water), as ``render``'s shaded and
-    shafts passes keep them; otherwise as it is (today's frame states)."""
+    its beams that reach no receiver are kept (they light the water) and the underwater shadows are
+    cast wherever an object can shadow the water (not only a receiver), as for ``render``'s shaded
+    and shafts passes; otherwise as it is (today's frame states)."""
     if not shafts or not scene_setup.medium.scatters:
         return scene_setup
     from dataclasses import replace
 
-    force = tuple(sorted(set(scene_setup.settings.force) | {"unreached"}))
+    force = tuple(sorted(set(scene_setup.settings.force) | {"unreached", "underwater"}))
     return replace(scene_setup, settings=replace(scene_setup.settings, force=force))
 
 
