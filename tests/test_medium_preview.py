@@ -176,3 +176,31 @@ def test_shaft_rows_are_the_panels_and_keep_the_water_lit(stop_preview):
             counts[sigma, toggle] = len(state.beams)
             renderer.free()
     assert counts[0.05, True] > counts[0.05, False] == counts[0.0, True] == counts[0.0, False] > 0
+
+
+@pytest.mark.gpu
+def test_stopping_the_preview_frees_the_shaft_pass(stop_preview):
+    """The live preview drawing shafts (a scattering water), then STOP: as many GPU objects alive as
+    before it started (the shaft pass's targets, its ends' G-buffer and batch, the blit's program)."""
+    import bpy
+    from test_viewport import live_gpu_objects
+
+    viewport = ext("addon.ui.viewport")
+    resources = ext("addon.gpu_backend.resources")
+    scene = wall_scene(0.05)
+    ext("addon.gpu_backend").free()
+    before = live_gpu_objects()
+    bpy.ops.caustics.preview(action="START")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    view_matrix, projection = viewport.camera_matrices(scene.camera, depsgraph, N, N)
+    offscreen = resources.offscreen(N, N)
+    try:
+        stats = viewport.draw_offscreen(offscreen, scene, depsgraph, view_matrix, projection,
+                                        viewport.controller.renderer)
+        assert "shafts" in stats.timing and viewport.read_offscreen(offscreen).max() > 0
+    finally:
+        offscreen.free()
+    assert live_gpu_objects() > before
+    bpy.ops.caustics.preview(action="STOP")
+    del stats
+    assert live_gpu_objects() == before
