@@ -13,7 +13,7 @@ import sys
 import bpy
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
-import pool_scene  # noqa: E402
+import pool_scene
 
 args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 out, grid = args[0], int(args[1]) if len(args) > 1 else 80
