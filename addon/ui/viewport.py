@@ -7,6 +7,11 @@ viewport's overlay with ONE, ONE blending and alpha left alone, so Blender's ove
 to its display of the scene. Offscreen (``draw_offscreen``: the snapshot, the tests) the preview
 draws R·(K_a + strength·E)/π itself over black, which for strength 1 is ``render --pass shaded``.
 
+Light shafts: where the water's material scatters (a Principled Volume) and the panel's Light Shafts
+is on, the render's ``gpu_backend.shafts.ShaftPass`` draws the single-scattered radiance along
+each view ray at the drawn scale, added times Shaft Strength over the receivers (and the empty
+water) with alpha left alone (docs/medium.md); off, the preview is as before.
+
 Visibility: receivers and occluders go into the preview's own depth buffer, so an occluder or
 another receiver in front of a receiver hides its caustics; the water surface hides nothing (the
 receivers are seen through it, without refraction), or a pool seen from above would show none.
