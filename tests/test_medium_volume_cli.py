@@ -188,3 +188,13 @@ def test_bake_volume_refused_without_openvdb(scenes, tmp_path):  # noqa: F811
 
 def cli_without_openvdb(blend, out):
     return run_blender("-b", "--python-expr", MISSING, "--", blend, out)
+
+
+def test_bake_volume_voxel_out_of_range_is_refused_naming_it(scenes, tmp_path):  # noqa: F811
+    """`--volume-voxel 0` is refused before the first frame with one line naming the setting."""
+    out = tmp_path / "out"
+    result = cli("bake", scenes / "flat.blend", "--frames", "1", "--out", out, "--volume", "--volume-voxel", "0")
+    assert result.returncode == 1, result.stdout + result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.startswith("caustic_volumes: error:")]
+    assert len(lines) == 1 and "volume voxel must be a finite number" in lines[0], result.stderr
+    assert not out.exists() or not any(out.iterdir())
