@@ -23,7 +23,7 @@ CLI = "blender --command caustic_volumes "
 PLACEHOLDERS = {"SCENE.blend": "scene.blend", "DIR": "out", "NAME": "Name", "NAME,NAME": "A,B", "X": "1.5",
                 "K": "2", "N": "2", "S_MIN": "0.6", "STAGE,…": "all", "K_A": "0.5", "S": "0.05", "G": "0.5",
                 "W": "64", "H": "48", "F": "1", "SECONDS": "60", "PX": "128", "REL_L1": "0.01",
-                "OUT.blend": "out.blend", "R,G,B": "0.45,0.07,0.02"}
+                "OUT.blend": "out.blend", "R,G,B": "0.45,0.07,0.02", "M": "0.1"}
 
 
 def sh_commands():
