@@ -17,13 +17,13 @@ import numpy as np
 from .blender.scene import Roles, read_scene, resolve_roles, scene_ior
 from .blender.settings import BAND_SAMPLES, check_scene_settings
 from .core.frame_state import FrameOptions, build_frame_state
-from .core.light.reflection import reflected_frame_state, reflections_plan
+from .core.light.reflection import mirror_points, mirror_vectors, reflected_frame_state, reflections_plan
 from .core.planning.diagnosis import check_beam_range, frame_warnings
 from .core.receivers.candidates import float32_pad, points_box
 from .core.receivers.cpu_irradiance import irradiance_at_points, resolve_irradiance
 from .core.receivers.footprints import integrate_texels
 from .core.receivers.projector import projector_receiver
-from .core.receivers.uv_raster import average_subsamples, rasterize_uv
+from .core.receivers.uv_raster import TexelSamples, average_subsamples, rasterize_uv
 from .core.water.medium import CLEAR, check_medium, integrate_texels_absorbed, medium_warnings
 
 
@@ -250,7 +250,30 @@ def _draw_uv_exact(state, index, resolution, backend, medium=None):
 
 def draw_view(state, view, mode="vector", shaded=False, ambient=0.0, culling="hierarchical", **options):
     """Render ``state`` seen through ``view`` (``gpu_backend.screen.View``) with the shared
-    ``ScreenRenderer``; options as ``ScreenRenderer.render``. Needs the GPU."""
+    ``ScreenRenderer``; options as ``ScreenRenderer.render``: the transmitted light and, where the
+    state has it (``state.reflected``), the reflected light added, each culled by its own hierarchy
+    to the view's frustum. Needs the GPU."""
     from . import gpu_backend
 
     return gpu_backend.shared("screen").render(state, view, mode, shaded, ambient, culling, **options)
+
+
+def view_irradiance(state, positions, normals, receiver_ids, mode="vector", reflected=True):
+    """(N, 3) RGB irradiance, W/m², at points of a camera view on the CPU (float64): ``positions`` and
+    unit ``normals`` (N, 3) in water space, on receivers ``receiver_ids`` (N,) (their index in
+    ``state.receivers``; what the screen pass's G-buffer holds). Transmitted light plus, where the
+    state has it and ``reflected``, the reflected light (the points mirrored into its state), each
+    through its state's hierarchy and shadows along the light's path (``draw_uv``'s point kernel,
+    clear water). The CPU counterpart of ``draw_view``'s irradiance."""
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    ids = np.asarray(receiver_ids, dtype=np.int64).reshape(-1)
+    values = np.zeros((len(positions), 3))
+    states = [(state, positions, normals)]
+    if reflected and state.reflected is not None:
+        states.append((state.reflected, mirror_points(positions), mirror_vectors(normals)))
+    for light_state, p, n in states:
+        for index in np.unique(ids):
+            pick = np.flatnonzero(ids == index)
+            values[pick] += _irradiance(light_state, int(index), TexelSamples(pick, p[pick], n[pick]), mode, "cpu")
+    return values

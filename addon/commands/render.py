@@ -84,21 +84,29 @@ def render(context, settings, log=print):
     for warning in state.warnings:
         log(f"warning: {warning}")
     mode, why = choose_mode(settings.mode, state.beams, state.receivers, "points", frozenset(settings.force))
+    plan = {"mode": f"{mode}: {why}", **state.passes}
+    reflected_mode = mode
+    if state.reflected is not None:  # its own beams' slopes and its (mirrored) receivers' normals decide its mode
+        reflected_mode, why = choose_mode(settings.mode, state.reflected.beams, state.reflected.receivers, "points",
+                                          frozenset(settings.force))
+        plan["reflected mode"] = f"{reflected_mode}: {why}"
     if settings.explain:
-        for stage, what in {"mode": f"{mode}: {why}", **state.passes}.items():
+        for stage, what in plan.items():
             log(f"plan: {stage}: {what}")
     view = water_space_view(state.scene.space, view)
     medium = scene_setup.medium
     result = draw_view(state, view, mode, settings.render_pass == "shaded", settings.ambient,
-                       settings.culling, timed=True, keep_gbuffer=not medium.clear)
+                       settings.culling, timed=True, keep_gbuffer=not medium.clear, reflected_mode=reflected_mode)
     if not medium.clear or settings.render_pass == "shafts":
         _through_medium(state, view, settings, mode, result, medium)
     if not fits_float32(result.image):
         _refuse_overflow(state, view, settings, result, mode)
     write_exr(settings.out, result.image)
     stages = ", ".join(f"{name} {seconds * 1000:.0f} ms" for name, seconds in result.timing.items())
+    reflected = "" if result.reflected is None else (f", {result.reflected.drawn} of {len(state.reflected.beams)} "
+                                                     "reflected beams")
     log(f"rendered {settings.camera} frame {settings.frame} ({width}×{height}, {result.drawn} of {len(state.beams)} "
-        f"beams drawn after {settings.culling} culling, {settings.render_pass}, {mode}) "
+        f"beams{reflected} drawn after {settings.culling} culling, {settings.render_pass}, {mode}) "
         f"on {renderer}: {stages}")
     log(shadow_report(state.passes))
     return result
@@ -127,6 +135,8 @@ def _through_medium(state, view, settings, mode, result, medium):
         return
     if medium.clear:
         return
+    # the reflected light never enters the water: its pass (irradiance, or albedo·E/π when shaded) as drawn
+    reflected = 0.0 if result.reflected is None else result.reflected.image.astype(np.float64)
     covered = result.covered
     albedo = resources.read_texture(gbuffer[2], height, width)
     ids = np.rint(albedo[:, :, 3]).astype(np.int64)  # the pixel's receiver (underwater shadows)
@@ -136,9 +146,10 @@ def _through_medium(state, view, settings, mode, result, medium):
     with np.errstate(over="ignore", invalid="ignore"):  # float32 overflow: checked after, as the screen pass
         irradiance[covered] = resolve_irradiance(state.beams, vectors, density, result.normals[covered], mode)
     if settings.render_pass != "shaded":
-        result.image = irradiance.astype(np.float32)
+        result.image = (irradiance + reflected).astype(np.float32)
         return
-    radiance = np.where(covered[..., None], albedo[:, :, :3] * (settings.ambient + irradiance) / np.pi, 0.0)
+    radiance = np.where(covered[..., None], albedo[:, :, :3] * (settings.ambient + irradiance) / np.pi + reflected,
+                        0.0)
     o, v = view_rays(view.view_proj, view.eye, width, height)
     s_max = np.where(covered.ravel(), np.sum((result.positions.reshape(-1, 3) - o) * v, axis=1), FAR)
     radiance *= view_transmittance(medium, o, v, s_max, surface_z).reshape(height, width, 3)
@@ -148,12 +159,16 @@ def _through_medium(state, view, settings, mode, result, medium):
 def _refuse_overflow(state, view, settings, result, mode):
     """Non-finite pixels: ``CausticInputError`` naming the light when the float64 CPU evaluation
     at those pixels' points exceeds float32 too (or the shaded K_a + E does), else a fault."""
+    from ..core.light.reflection import mirror_points, mirror_vectors
     from ..core.receivers.cpu_irradiance import irradiance_at_points
 
     again = draw_view(state, view, mode, settings.render_pass == "shaded", settings.ambient,
                       settings.culling, keep_gbuffer=True)
     bad = result.covered & ~np.isfinite(result.image).all(axis=2)
     values = irradiance_at_points(state.beams, again.positions[bad], again.normals[bad], mode)
+    if state.reflected is not None:  # the reflected light at the same points, mirrored into its state
+        values = values + irradiance_at_points(state.reflected.beams, mirror_points(again.positions[bad]),
+                                               mirror_vectors(again.normals[bad]), mode)
     check_float32_range(values + settings.ambient, getattr(state.scene, "light_name", ""),
                         float(state.scene.light.strength), f"seen by {settings.camera} at frame {settings.frame}")
     raise FloatingPointError(f"non-finite pixels in the render of frame {settings.frame}")

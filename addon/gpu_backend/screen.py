@@ -16,6 +16,12 @@ albedo·(K_a + E)/π.
 ``frame_gpu``) and a ``View``; per view it culls and clamps the beams with the state's
 hierarchy and uploads only the draw list (row, z_lo, z_hi per beam), cached for the last
 views, so redrawing an unchanged view creates no GPU object and runs no per-frame work.
+
+Reflected light (``state.reflected``, a state in mirror space: ``core.light.reflection``) is drawn
+by the same passes of a second renderer of its own targets, through the ``mirrored_view`` (the
+same pixels: the mirror maps each receiver point onto its image and the view through it), with
+that state's hierarchy culling its beams to the mirrored frustum, and added to the composite
+(``add_reflected``): one image, transmitted + reflected.
 """
 
 import time
@@ -32,6 +38,7 @@ from .packing import pack_draw_list
 
 CULLING = ("hierarchical", "flat", "none")
 VIEW_CACHE = 4  # draw lists kept (views), per renderer
+MIRROR = np.diag([1.0, 1.0, -1.0, 1.0])  # water space ↔ mirror space (z → −z), its own inverse
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,21 @@ class ViewResult:
     timing: dict = field(default_factory=dict)
     drawn: int = 0
     cull_stats: dict = field(default_factory=dict)
+    reflected: object = None  # the reflected light's own ``ViewResult`` (already added to ``image``), or None
+
+
+def mirrored_view(view):
+    """The ``View`` of mirror space that sees what ``view`` (water space) sees, pixel for pixel: the
+    projection of a mirrored point p' = M·p through view_proj·M is view_proj·p (M = M⁻¹), and the eye
+    is mirrored too. Its handedness is reversed (det(view_proj) changes sign)."""
+    eye = np.asarray(view.eye, np.float64) * MIRROR.diagonal()[:3]
+    return View(np.asarray(view.view_proj, np.float64) @ MIRROR, eye, view.width, view.height)
+
+
+def reverses_handedness(view_proj):
+    """True for a view that mirrors (det(view_proj) > 0; OpenGL perspective and orthographic
+    projections of a rigid view have det < 0): its back faces wind the other way on screen."""
+    return float(np.linalg.det(np.asarray(view_proj, np.float64))) > 0.0
 
 
 @dataclass
@@ -158,7 +180,8 @@ class BeamVolumePass:
                 gpu.state.depth_mask_set(False)
                 gpu.state.depth_test_set("GREATER_EQUAL")
                 gpu.state.blend_set("ADDITIVE_PREMULT")  # ONE, ONE on all four channels
-                gpu.state.face_culling_set("FRONT")  # back faces only: one fragment per beam and pixel
+                # back faces only: one fragment per beam and pixel (a mirrored view winds them the other way)
+                gpu.state.face_culling_set("BACK" if reverses_handedness(view.view_proj) else "FRONT")
                 proxy.bind()
                 proxy.set("VP", vp)
                 proxy.set("pad", 1e-4)
@@ -218,6 +241,7 @@ class ScreenRenderer:
         self.beam_volumes = BeamVolumePass()
         self.composite = CompositePass()
         self._draw_lists = OrderedDict()
+        self._mirror = None  # the renderer of reflected states (targets of its own), made on first use
 
     def draw_list(self, state, view, culling="hierarchical"):
         """The view's ``DrawList`` (culled, clamped, uploaded), cached for the last views."""
@@ -233,11 +257,13 @@ class ScreenRenderer:
         return draw_list
 
     def render(self, state, view, mode="vector", shaded=False, ambient=0.0, culling="hierarchical",
-               readback=True, keep_gbuffer=False, timed=False):
+               readback=True, keep_gbuffer=False, timed=False, reflected_mode=None):
         """Render the caustics of ``state`` seen through ``view``; returns a ``ViewResult``.
 
         readback: read the image (and the covered mask) back to numpy; keep_gbuffer: also the
-        G-buffer's positions and normals; timed: synchronise and time every stage.
+        G-buffer's positions and normals; timed: synchronise and time every stage. Where the state
+        has reflected light (``state.reflected``) it is added (``add_reflected``, in
+        ``reflected_mode``, default ``mode``; the ambient term counted once).
         """
         timing = {}
         clock = [time.perf_counter()]
@@ -269,7 +295,15 @@ class ScreenRenderer:
             lap("beam accumulation", self.beam_volumes.targets(width, height)[1])
             out, fb = self.composite.run(acc, gbuffer, state.beams, mode, shaded, ambient, width, height)
             lap("composite", fb)
-        result = ViewResult(texture=out, timing=timing, drawn=draw_list.drawn, cull_stats=draw_list.stats)
+            reflected = None
+            if getattr(state, "reflected", None) is not None:
+                reflected = self.add_reflected(state.reflected, view, reflected_mode or mode, shaded, culling, fb,
+                                               timed)
+                lap("reflected", fb)
+        result = ViewResult(texture=out, timing=timing, drawn=draw_list.drawn, cull_stats=draw_list.stats,
+                            reflected=reflected)
+        if readback and reflected is not None:
+            reflected.image = resources.read_texture(reflected.texture, height, width)[:, :, :3].copy()
         if readback:
             result.image = resources.read_texture(out, height, width)[:, :, :3].copy()
             nrm = resources.read_texture(gbuffer[1], height, width)
@@ -280,11 +314,38 @@ class ScreenRenderer:
             lap("readback")
         return result
 
+    def add_reflected(self, reflected_state, view, mode, shaded, culling, framebuffer, timed=False):
+        """Draw the light of ``reflected_state`` (mirror space) seen through ``view`` (water space)
+        with this renderer's mirror renderer, through ``mirrored_view``, culled by that state's own
+        hierarchy, and add it (irradiance, or albedo·E/π when ``shaded``: no ambient) into
+        ``framebuffer`` (the composite of the same view and size). Returns its ``ViewResult``
+        (texture, drawn, cull_stats, timing; no readback)."""
+        import gpu
+
+        if self._mirror is None:
+            self._mirror = ScreenRenderer()
+        program = shaders.preview_blit()
+        result = self._mirror.render(reflected_state, mirrored_view(view), mode, shaded, 0.0, culling,
+                                     readback=False, timed=timed)
+        with resources.saved_state(), framebuffer.bind():
+            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_mask_set(False)
+            gpu.state.face_culling_set("NONE")
+            gpu.state.blend_set("ADDITIVE_PREMULT")  # ONE, ONE: RGB added, alpha (1) kept
+            program.bind()
+            program.set("alpha_scale", 0.0)
+            program.set("overlay", result.texture)
+            resources.fullscreen_batch().draw(program.shader)
+        return result
+
     def free(self):
         self.gbuffer.free()
         self.beam_volumes.free()
         self.composite.free()
         self._draw_lists.clear()
+        if self._mirror is not None:
+            self._mirror.free()
+            self._mirror = None
 
 
 def render_view(beams, receivers, view_proj, eye, width, height, mode="vector", shaded=False, ambient=0.0,

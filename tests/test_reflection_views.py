@@ -1,0 +1,134 @@
+"""Reflected caustics seen from a camera: ``render`` (the GPU screen passes, the reflected state drawn
+through the mirrored view), the preview's snapshot operator, the CPU evaluation of a view's points
+(``pipeline.view_irradiance``) and the reflected beams' frustum culling by their own hierarchy.
+
+Scene (as tests/test_reflection_cli.py): flat water (a 4 m grid at z = 0), a 2 m wall at x = −2.05
+facing +x from z = −0.5 to 1.5, crossing the water line; a sun of ``STRENGTH`` 60° from vertical,
+its light toward −x. An orthographic camera ``Side`` looks at the wall along −x (2.4 m square, its
+centre at z = 0.5), so pixel (row j, column i) of a W×W render sees the wall point
+y = −1.2 + (i + ½)·2.4/W, z = −0.7 + (j + ½)·2.4/W (rows bottom first). References: PHYSICS.md's closed
+forms, S·R(θᵢ)·(n·(−r)) above the water, S·cos θᵢ·T·(n·(−d))/|d.z| below it
+(``test_reflection_pipeline.closed_forms``), past the dark bands the wall's 5 cm gap leaves.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from fuzz.contract import read_exr
+from test_reflection_pipeline import IOR, STRENGTH, TILT, closed_forms
+
+from conftest import run_blender
+
+pytestmark = pytest.mark.blender
+
+PIXELS = 64
+ALBEDO = 0.8  # a receiver without a material
+
+SCENE = f"""
+import bpy, math, sys
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=4.0)
+bpy.context.active_object.name = "Water"
+bpy.ops.mesh.primitive_plane_add(size=2.0, location=(-2.05, 0.0, 0.5), rotation=(0.0, math.radians(90.0), 0.0))
+bpy.context.active_object.name = "Wall"
+sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+sun.data.energy = {STRENGTH}
+sun.rotation_euler = (0.0, {TILT}, 0.0)
+bpy.context.scene.collection.objects.link(sun)
+camera = bpy.data.objects.new("Side", bpy.data.cameras.new("Side"))
+camera.data.type = "ORTHO"
+camera.data.ortho_scale = 2.4
+camera.location = (1.0, 0.0, 0.5)
+camera.rotation_euler = (math.radians(90.0), 0.0, math.radians(90.0))  # looks along −x, up +z
+bpy.context.scene.collection.objects.link(camera)
+bpy.context.scene.camera = camera
+bpy.context.scene.render.resolution_x = bpy.context.scene.render.resolution_y = {PIXELS}
+bpy.context.scene.render.resolution_percentage = 100
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[sys.argv.index('--') + 1])
+"""
+
+
+def pixel_points(pixels=PIXELS):
+    """(y, z) (pixels, pixels) of the wall point each pixel of the camera ``Side`` sees (rows bottom first)."""
+    centres = (np.arange(pixels) + 0.5) * 2.4 / pixels
+    y, z = np.meshgrid(centres - 1.2, centres - 0.7)
+    return y, z
+
+
+def sides(pixels=PIXELS):
+    """(pixels on the wall above the water past the band its 5 cm gap leaves dark, pixels below it)."""
+    y, z = pixel_points(pixels)
+    on_wall = (np.abs(y) < 0.99) & (z > -0.49) & (z < 1.49)
+    above = on_wall & (z > 0.05 / math.tan(TILT) + 1e-3)
+    below = on_wall & (z < -0.05 / math.tan(math.asin(math.sin(TILT) / IOR)) - 1e-3)
+    return above, below
+
+
+@pytest.fixture(scope="module")
+def wall_blend(tmp_path_factory):
+    blend = tmp_path_factory.mktemp("reflection_views") / "wall.blend"
+    made = run_blender("-b", "--python-expr", SCENE, "--", blend)
+    assert made.returncode == 0, made.stderr
+    return blend
+
+
+def render(blend, out, *extra):
+    result = run_blender("--command", "caustic_volumes", "render", blend, "--camera", "Side", "--frame", "1",
+                         "--out", out, "--normals", "mesh", "--ior", str(IOR), "--water", "Water",
+                         "--receivers", "Wall", "--light", "Sun", *extra)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return read_exr(out)[..., 0], result.stdout
+
+
+@pytest.mark.gpu
+def test_render_shows_the_reflected_light_above_the_water(wall_blend, tmp_path):
+    """`render` (irradiance): the wall above the water within 1% of S·R(60°)·sin 60°, below within 1% of
+    the transmitted closed form; the log counts the reflected beams drawn. `--no-hierarchy` (each beam
+    culled on its own) gives the same image bit for bit; `--no-reflections` leaves the pixels under the
+    water bit-identical and the wall above it dark; the shaded pass is albedo·(K_a + E)/π with K_a once."""
+    e_above, e_below = closed_forms()
+    above, below = sides()
+    assert above.sum() > 0.3 * PIXELS ** 2 and below.sum() > 0.1 * PIXELS ** 2
+    image, log = render(wall_blend, tmp_path / "on.exr")
+    assert np.allclose(image[above], e_above, rtol=0.01)
+    assert np.allclose(image[below], e_below, rtol=0.01)
+    assert "reflected beams drawn after hierarchical culling" in log, log
+    flat, _ = render(wall_blend, tmp_path / "flat.exr", "--no-hierarchy")
+    assert np.array_equal(flat, image)
+    off, log_off = render(wall_blend, tmp_path / "off.exr", "--no-reflections")
+    assert np.array_equal(off[below], image[below]) and not off[above].any()
+    assert "reflected" not in log_off
+    shaded, _ = render(wall_blend, tmp_path / "shaded.exr", "--pass", "shaded", "--ambient", "0.5")
+    assert np.allclose(shaded[above], ALBEDO * (0.5 + e_above) / np.pi, rtol=0.01)
+
+
+SNAPSHOT = """
+import bpy, sys
+args = sys.argv[sys.argv.index('--') + 1:]
+bpy.ops.wm.open_mainfile(filepath=args[0])
+props = bpy.context.scene.caustic_volumes
+bpy.data.objects["Water"].caustic_volumes.role = "WATER"
+bpy.data.objects["Wall"].caustic_volumes.role = "RECEIVER"
+props.light = bpy.data.objects["Sun"]
+props.ior, props.normals, props.ambient, props.reflections = 1.333, "mesh", 0.0, args[2] == "on"
+print('RESULT', bpy.ops.caustics.preview_snapshot(filepath=args[1]))
+"""
+
+
+@pytest.mark.gpu
+def test_preview_snapshot_shows_the_reflected_light(wall_blend, tmp_path):
+    """The preview's snapshot operator from the camera Side (R·(K_a + E)/π, R = 0.8, K_a = 0): E above the
+    water within 1% of the reflected closed form; with the panel's Reflections off, dark there and the
+    same pixels under the water."""
+    e_above, e_below = closed_forms()
+    above, below = sides()
+    images = {}
+    for toggle in ("on", "off"):
+        out = tmp_path / f"snapshot_{toggle}.exr"
+        taken = run_blender("-b", "--python-expr", SNAPSHOT, "--", wall_blend, out, toggle)
+        assert "RESULT {'FINISHED'}" in taken.stdout, taken.stdout + taken.stderr
+        images[toggle] = read_exr(out)[..., 0] * np.pi / ALBEDO
+    assert np.allclose(images["on"][above], e_above, rtol=0.01)
+    assert np.allclose(images["on"][below], e_below, rtol=0.01)
+    assert not images["off"][above].any() and np.array_equal(images["off"][below], images["on"][below])
