@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 from fuzz.contract import read_exr
-from test_reflection_pipeline import IOR, STRENGTH, TILT, closed_forms
+from test_reflection_pipeline import IOR, STRENGTH, TILT, closed_forms, wall_scene  # noqa: F401 (a fixture)
 
 from conftest import run_blender
 
@@ -132,3 +132,75 @@ def test_preview_snapshot_shows_the_reflected_light(wall_blend, tmp_path):
     assert np.allclose(images["on"][above], e_above, rtol=0.01)
     assert np.allclose(images["on"][below], e_below, rtol=0.01)
     assert not images["off"][above].any() and np.array_equal(images["off"][below], images["on"][below])
+
+
+@pytest.fixture
+def side_state(wall_scene):
+    """(frame state with its reflected state, the camera Side's view in water space, its pixels' wall
+    points in water space (N, 3), their normals, the pixel mask they fill) of tests/test_reflection_
+    pipeline's wall scene with the camera added, reflections on (the default)."""
+    import bpy
+
+    from addon.blender.settings import SceneSettings
+    from addon.commands.render import camera_view, water_space_view
+    from addon.pipeline import prepare, setup
+
+    camera = bpy.data.objects.new("Side", bpy.data.cameras.new("Side"))
+    camera.data.type, camera.data.ortho_scale = "ORTHO", 2.4
+    camera.location, camera.rotation_euler = (1.0, 0.0, 0.5), (math.radians(90.0), 0.0, math.radians(90.0))
+    wall_scene.collection.objects.link(camera)
+    bpy.context.view_layer.update()
+    depsgraph = wall_scene.view_layers[0].depsgraph
+    settings = SceneSettings(water="Water", receivers=["Wall"], light="Sun", ior=IOR, normals="mesh")
+    state = prepare(depsgraph, setup(wall_scene, settings, views=True), 1)
+    view = water_space_view(state.scene.space, camera_view(camera, depsgraph, PIXELS, PIXELS))
+    y, z = pixel_points()
+    world = np.stack([np.full(y.size, -2.05), y.ravel(), z.ravel()], axis=1)
+    points = state.scene.space.points_to_local(world)
+    normals = np.broadcast_to(state.scene.space.rotation @ np.array([1.0, 0.0, 0.0]), points.shape)
+    return state, view, points, normals
+
+
+def test_cpu_view_irradiance_adds_the_reflected_light(side_state):
+    """``pipeline.view_irradiance`` (the CPU evaluation of a view's G-buffer points) at the wall points the
+    camera Side's pixels see: above the water within 1% of S·R(60°)·sin 60°, below of the transmitted
+    closed form; without the reflected state the pixels under the water are the same bits and above dark."""
+    from addon.pipeline import view_irradiance
+
+    state, _, points, normals = side_state
+    assert state.reflected is not None
+    e_above, e_below = closed_forms()
+    above, below = (mask.ravel() for mask in sides())
+    ids = np.zeros(len(points), np.int64)
+    both = view_irradiance(state, points, normals, ids)[:, 0]
+    assert np.allclose(both[above], e_above, rtol=0.01) and np.allclose(both[below], e_below, rtol=0.01)
+    alone = view_irradiance(state, points, normals, ids, reflected=False)[:, 0]
+    assert np.array_equal(alone[below], both[below]) and not alone[above].any()
+
+
+def test_reflected_beams_are_culled_to_the_view_by_their_hierarchy(side_state):
+    """The camera pass's culling of the reflected state (``screen.cull_view`` through ``mirrored_view``):
+    hierarchical and flat (each beam on its own) keep the same beams with the same spans; a view of the
+    wall's middle (a 0.6 m orthographic camera) keeps a small part of them, and every beam it drops
+    brings nothing to the points that view sees (the CPU kernel over all beams and over the kept ones)."""
+    from addon.core.receivers.cpu_irradiance import irradiance_at_points
+    from addon.gpu_backend.screen import View, cull_view, mirrored_view
+
+    state, view, points, normals = side_state
+    reflected = state.reflected
+    narrow = View(np.diag([2.4 / 0.6, 2.4 / 0.6, 1.0, 1.0]) @ view.view_proj, view.eye, PIXELS, PIXELS)
+    for seen in (view, narrow):
+        hierarchical = cull_view(reflected, mirrored_view(seen).view_proj, "hierarchical")
+        flat = cull_view(reflected, mirrored_view(seen).view_proj, "flat")
+        order_h, order_f = np.argsort(hierarchical.rows), np.argsort(flat.rows)
+        assert np.array_equal(hierarchical.rows[order_h], flat.rows[order_f])
+        assert np.array_equal(hierarchical.z_lo[order_h], flat.z_lo[order_f])
+        assert np.array_equal(hierarchical.z_hi[order_h], flat.z_hi[order_f])
+    assert len(hierarchical.rows) < 0.35 * len(reflected.beams) and hierarchical.stats["nodes_outside"] > 0
+    y, z = pixel_points()
+    seen = (np.abs(y.ravel()) < 0.29) & (np.abs(z.ravel() - 0.5) < 0.29) & (z.ravel() > 0.05)
+    mirrored_p, mirrored_n = points[seen] * (1.0, 1.0, -1.0), normals[seen] * (1.0, 1.0, -1.0)
+    every = irradiance_at_points(reflected.beams, mirrored_p, mirrored_n)
+    kept = irradiance_at_points(reflected.beams.subset(np.sort(hierarchical.rows)), mirrored_p, mirrored_n)
+    assert every[:, 0].min() > 0.9 * closed_forms()[0]
+    assert np.allclose(kept, every, rtol=1e-12, atol=0.0)
