@@ -204,3 +204,41 @@ def test_reflected_beams_are_culled_to_the_view_by_their_hierarchy(side_state):
     kept = irradiance_at_points(reflected.beams.subset(np.sort(hierarchical.rows)), mirrored_p, mirrored_n)
     assert every[:, 0].min() > 0.9 * closed_forms()[0]
     assert np.allclose(kept, every, rtol=1e-12, atol=0.0)
+
+
+@pytest.mark.gpu
+def test_preview_fast_paths_show_the_reflected_light(side_state, wall_scene):
+    """The live preview's draw (offscreen, K_a = 0) from the camera Side, each of its paths: the exact
+    screen beams at full size, the receivers' UV-space textures (``draw_uv`` of the frame state, 128²
+    texels at Preview Scale 0.25) and the screen beams at half size: E above the water within 1% of
+    S·R(60°)·sin 60° (past a 10 cm band over the water line that the bilinear reads blur)."""
+    import importlib
+
+    import bpy
+
+    viewport = importlib.import_module("caustic_volumes.addon.ui.viewport")
+    props = wall_scene.caustic_volumes
+    wall_scene.objects["Water"].caustic_volumes.role = "WATER"
+    wall_scene.objects["Wall"].caustic_volumes.role = "RECEIVER"
+    props.light, props.ior, props.normals, props.preview_scale = wall_scene.objects["Sun"], IOR, "mesh", 0.5
+    camera = wall_scene.objects["Side"]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    view_matrix, projection = viewport.camera_matrices(camera, depsgraph, PIXELS, PIXELS)
+    resources = importlib.import_module("caustic_volumes.addon.gpu_backend.resources")
+    renderer, offscreen = viewport.PreviewRenderer(), resources.offscreen(PIXELS, PIXELS)
+    e_above = closed_forms()[0]
+    y, z = pixel_points()
+    above = (np.abs(y) < 0.95) & (z > 0.1) & (z < 1.45)
+    try:
+        for quality, path, extra in ((viewport.FULL, viewport.SCREEN, {}),
+                                     (viewport.INTERACTIVE, viewport.UV, {"interactive": "uv"}),
+                                     (viewport.INTERACTIVE, viewport.SCREEN, {"interactive": "screen"})):
+            stats = viewport.draw_offscreen(offscreen, wall_scene, depsgraph, view_matrix, projection, renderer,
+                                            quality=quality, target=(quality, path), **extra)
+            assert stats.path == path, stats
+            irradiance = viewport.read_offscreen(offscreen)[..., 0].astype(np.float64) * np.pi / ALBEDO
+            assert np.allclose(irradiance[above], e_above, rtol=0.01), (path, quality)
+    finally:
+        offscreen.free()
+        renderer.free()
+        viewport.controller.stop()
