@@ -242,3 +242,30 @@ def test_preview_fast_paths_show_the_reflected_light(side_state, wall_scene):
         offscreen.free()
         renderer.free()
         viewport.controller.stop()
+
+
+@pytest.mark.gpu
+def test_gpu_view_matches_the_cpu_view_and_a_redraw_creates_nothing(side_state):
+    """The screen passes with the reflected state (``ScreenRenderer.render``) against the CPU evaluation
+    at their own G-buffer points (``pipeline.view_irradiance``, float64) within 1e-4 of the peak; a
+    redraw of the same view allocates no GPU object (the mirror renderer's targets, the reflected beams'
+    textures and its draw list are kept) and gives the same bits."""
+    from addon.gpu_backend import require_gpu, resources
+    from addon.gpu_backend.screen import ScreenRenderer
+    from addon.pipeline import view_irradiance
+
+    require_gpu()
+    state, view, _, _ = side_state
+    renderer = ScreenRenderer()
+    try:
+        first = renderer.render(state, view, keep_gbuffer=True)
+        created = dict(resources.created)
+        again = renderer.render(state, view)
+        assert dict(resources.created) == created and np.array_equal(again.image, first.image)
+        assert first.reflected is not None and first.reflected.drawn > 0
+    finally:
+        renderer.free()
+    covered = first.covered
+    cpu = view_irradiance(state, first.positions[covered], first.normals[covered], np.zeros(covered.sum(), int))
+    peak = cpu.max()
+    assert peak > 0.5 * closed_forms()[1] and np.abs(first.image[covered] - cpu).max() <= 1e-4 * peak
