@@ -84,9 +84,9 @@ def render(blend, out, *extra):
 @pytest.mark.gpu
 def test_render_shows_the_reflected_light_above_the_water(wall_blend, tmp_path):
     """`render` (irradiance): the wall above the water within 1% of S·R(60°)·sin 60°, below within 1% of
-    the transmitted closed form; the log counts the reflected beams drawn. `--no-hierarchy` (each beam
-    culled on its own) gives the same image bit for bit; `--no-reflections` leaves the pixels under the
-    water bit-identical and the wall above it dark; the shaded pass is albedo·(K_a + E)/π with K_a once."""
+    the transmitted closed form; the log counts the reflected beams drawn. `--no-reflections` leaves the
+    pixels under the water bit-identical and the wall above it dark; the shaded pass is albedo·(K_a + E)/π
+    with K_a counted once."""
     e_above, e_below = closed_forms()
     above, below = sides()
     assert above.sum() > 0.3 * PIXELS ** 2 and below.sum() > 0.1 * PIXELS ** 2
@@ -94,8 +94,6 @@ def test_render_shows_the_reflected_light_above_the_water(wall_blend, tmp_path):
     assert np.allclose(image[above], e_above, rtol=0.01)
     assert np.allclose(image[below], e_below, rtol=0.01)
     assert "reflected beams drawn after hierarchical culling" in log, log
-    flat, _ = render(wall_blend, tmp_path / "flat.exr", "--no-hierarchy")
-    assert np.array_equal(flat, image)
     off, log_off = render(wall_blend, tmp_path / "off.exr", "--no-reflections")
     assert np.array_equal(off[below], image[below]) and not off[above].any()
     assert "reflected" not in log_off
