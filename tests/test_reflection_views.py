@@ -86,7 +86,7 @@ def test_render_shows_the_reflected_light_above_the_water(wall_blend, tmp_path):
     """`render` (irradiance): the wall above the water within 1% of S·R(60°)·sin 60°, below within 1% of
     the transmitted closed form; the log counts the reflected beams drawn. `--no-reflections` leaves the
     pixels under the water bit-identical and the wall above it dark; the shaded pass is albedo·(K_a + E)/π
-    with K_a counted once."""
+    with K_a counted once; through absorbing water only the transmitted light is dimmed."""
     e_above, e_below = closed_forms()
     above, below = sides()
     assert above.sum() > 0.3 * PIXELS ** 2 and below.sum() > 0.1 * PIXELS ** 2
@@ -99,6 +99,13 @@ def test_render_shows_the_reflected_light_above_the_water(wall_blend, tmp_path):
     assert "reflected" not in log_off
     shaded, _ = render(wall_blend, tmp_path / "shaded.exr", "--pass", "shaded", "--ambient", "0.5")
     assert np.allclose(shaded[above], ALBEDO * (0.5 + e_above) / np.pi, rtol=0.01)
+    # absorbing water (σ = 0.5/m): the transmitted light dimmed by exp(−σ·|z|/cos θₜ) along its path,
+    # the reflected light (never in the water) as it was
+    murky, _ = render(wall_blend, tmp_path / "murky.exr", "--absorption", "0.5,0.5,0.5")
+    cos_t = math.sqrt(1.0 - (math.sin(TILT) / IOR) ** 2)
+    _, z = pixel_points()
+    assert np.allclose(murky[above], e_above, rtol=0.01)
+    assert np.allclose(murky[below], e_below * np.exp(-0.5 * np.abs(z[below]) / cos_t), rtol=0.01)
 
 
 SNAPSHOT = """
