@@ -140,7 +140,7 @@ def test_preview_snapshot_shows_the_reflected_light(wall_blend, tmp_path):
 
 
 @pytest.fixture
-def side_state(wall_scene):
+def side_state(wall_scene):  # noqa: F811 (the fixture imported above)
     """(frame state with its reflected state, the camera Side's view in water space, its pixels' wall
     points in water space (N, 3), their normals, the pixel mask they fill) of tests/test_reflection_
     pipeline's wall scene with the camera added, reflections on (the default)."""
@@ -212,7 +212,7 @@ def test_reflected_beams_are_culled_to_the_view_by_their_hierarchy(side_state):
 
 
 @pytest.mark.gpu
-def test_preview_fast_paths_show_the_reflected_light(side_state, wall_scene):
+def test_preview_fast_paths_show_the_reflected_light(side_state, wall_scene):  # noqa: F811
     """The live preview's draw (offscreen, K_a = 0) from the camera Side, each of its paths: the exact
     screen beams at full size, the receivers' UV-space textures (``draw_uv`` of the frame state, 128²
     texels at Preview Scale 0.25) and the screen beams at half size: E above the water within 1% of
