@@ -254,9 +254,10 @@ def test_gpu_view_matches_the_cpu_view_and_a_redraw_creates_nothing(side_state):
     """The screen passes with the reflected state (``ScreenRenderer.render``) against the CPU evaluation
     at their own G-buffer points (``pipeline.view_irradiance``, float64) within 1e-4 of the peak; a
     redraw of the same view allocates no GPU object (the mirror renderer's targets, the reflected beams'
-    textures and its draw list are kept) and gives the same bits."""
+    textures and its draw list are kept) and gives the same bits; a view that no reflected beam reaches
+    draws none of them and gives the transmitted image's bits."""
     from addon.gpu_backend import require_gpu, resources
-    from addon.gpu_backend.screen import ScreenRenderer
+    from addon.gpu_backend.screen import ScreenRenderer, View
     from addon.pipeline import view_irradiance
 
     require_gpu()
@@ -268,6 +269,18 @@ def test_gpu_view_matches_the_cpu_view_and_a_redraw_creates_nothing(side_state):
         again = renderer.render(state, view)
         assert dict(resources.created) == created and np.array_equal(again.image, first.image)
         assert first.reflected is not None and first.reflected.drawn > 0
+        # a view of the wall under the water only (z from −0.5 to −0.2 m): no reflected beam is left in
+        # its frustum, so the reflected passes are not run and the image is the transmitted state's alone
+        low = np.diag([8.0, 8.0, 1.0, 1.0]) @ np.array([[1, 0, 0, 0], [0, 1, 0, 0.708], [0, 0, 1, 0], [0, 0, 0, 1]])
+        under = View(low @ view.view_proj, view.eye, PIXELS, PIXELS)
+        seen = renderer.render(state, under)
+        reflected, state.reflected = state.reflected, None
+        try:
+            alone = renderer.render(state, under)
+        finally:
+            state.reflected = reflected
+        assert seen.reflected.drawn == 0 and seen.reflected.texture is None
+        assert np.array_equal(seen.image, alone.image) and seen.image.max() > 0.5 * closed_forms()[1]
     finally:
         renderer.free()
     covered = first.covered

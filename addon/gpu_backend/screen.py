@@ -303,7 +303,8 @@ class ScreenRenderer:
         result = ViewResult(texture=out, timing=timing, drawn=draw_list.drawn, cull_stats=draw_list.stats,
                             reflected=reflected)
         if readback and reflected is not None:
-            reflected.image = resources.read_texture(reflected.texture, height, width)[:, :, :3].copy()
+            reflected.image = (np.zeros((height, width, 3), np.float32) if reflected.texture is None else
+                               resources.read_texture(reflected.texture, height, width)[:, :, :3].copy())
         if readback:
             result.image = resources.read_texture(out, height, width)[:, :, :3].copy()
             nrm = resources.read_texture(gbuffer[1], height, width)
@@ -319,14 +320,19 @@ class ScreenRenderer:
         with this renderer's mirror renderer, through ``mirrored_view``, culled by that state's own
         hierarchy, and add it (irradiance, or albedo·E/π when ``shaded``: no ambient) into
         ``framebuffer`` (the composite of the same view and size). Returns its ``ViewResult``
-        (texture, drawn, cull_stats, timing; no readback)."""
+        (texture, drawn, cull_stats, timing; no readback); when no reflected beam is left in the
+        view's frustum nothing is drawn (``texture`` None, ``drawn`` 0)."""
         import gpu
 
         if self._mirror is None:
             self._mirror = ScreenRenderer()
+        mirrored = mirrored_view(view)
+        draw_list = self._mirror.draw_list(reflected_state, mirrored, culling)
+        if not draw_list.drawn:
+            return ViewResult(drawn=0, cull_stats=draw_list.stats)
         program = shaders.preview_blit()
-        result = self._mirror.render(reflected_state, mirrored_view(view), mode, shaded, 0.0, culling,
-                                     readback=False, timed=timed)
+        result = self._mirror.render(reflected_state, mirrored, mode, shaded, 0.0, culling, readback=False,
+                                     timed=timed)
         with resources.saved_state(), framebuffer.bind():
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
