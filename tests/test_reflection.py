@@ -384,3 +384,35 @@ def test_on_waves_each_side_of_the_water_line_gets_its_own_light():
     assert reflected.max() > 0.0 and refracted.max() > 0.0
     assert reflected[z[1:] < low].max() <= 1e-12 * reflected.max()
     assert refracted[z[:-1] > high].max() <= 1e-12 * refracted.max()
+
+
+def test_a_wall_standing_at_the_waters_edge_lights_both_sides_to_the_water_line():
+    """A pool's wall: its foot on the water's edge (x = −1, the water's last vertices on its plane to
+    float32 rounding),
+    facing +x from 0.5 m under to 0.5 m over flat water, casting shadows (as the demo pool's walls).
+    The light's visibility rays from the water vertices on its plane must not stop at the wall they
+    start on (the sun is on the water's side), so every texel above the water is within 1% of
+    S·R(60°)·sin 60° and every texel below within 1% of S·cos θᵢ·T·(n·(−d))/|d.z| right to the water
+    line (no dark band: the water reaches the wall); the state records the rays it cast."""
+    size, strength = 64, 2.0
+    # Turned 2 µrad about z, as Blender's float32 transforms leave a wall standing on the water's last
+    # vertices: its foot runs from 1 µm past them (y = −0.5) to 1 µm before them (y = 0.5).
+    o, u, v = np.array([-1.0 - 1e-6, -0.5, -0.5]), np.array([2e-6, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    corners = np.array([o, o + u, o + u + v, o + v])[np.array([[0, 1, 2], [0, 2, 3]])]
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])[np.array([[0, 1, 2], [0, 2, 3]])]
+    normal = np.cross(u, v) / np.linalg.norm(np.cross(u, v))  # ≈ +x, into the water
+    wall = ReceiverMesh("wall", uv, corners, np.broadcast_to(normal, (2, 3, 3)).copy())
+    data = water_scene(WaveField.flat(), 33, sun(sun_to_light(TILT), strength), [wall])
+    reflected = reflected_frame_state(data)
+    transmitted = build_frame_state(data, FrameOptions(normals="mesh"), 0)
+    assert isinstance(reflected.passes["light_visibility"], dict)  # the wall was in the light's way: rays cast
+    r = data.receivers[0]
+    below = integrate_texels(transmitted.beams, r.uv, r.positions, r.normals, size, size).irradiance
+    total = bake(reflected, 0, size) + below.reshape(size, size)
+    cos_i, sin_i = np.cos(np.radians(TILT)), np.sin(np.radians(TILT))
+    reflectance, sin_t = fresnel_reflectance(cos_i, IOR), sin_i / IOR  # the reference's Fresnel, Snell's law
+    e_above = strength * reflectance * sin_i
+    e_below = strength * cos_i * (1.0 - reflectance) * sin_t / np.sqrt(1.0 - sin_t * sin_t)
+    z = np.linspace(-0.5, 0.5, size + 1)
+    assert np.allclose(total[z[:-1] >= 0.0], e_above, rtol=0.01)
+    assert np.allclose(total[z[1:] <= 0.0], e_below, rtol=0.01)

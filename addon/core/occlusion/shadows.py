@@ -38,6 +38,10 @@ from ..ranges import chunks_by_weight, expand_boxes
 from .raycast import TriangleBVH
 
 S_MIN = 0.65  # the paper's shadowing tolerance (§4)
+# Light visibility rays start this fraction of the scene's size past their water vertex: Blender's float32
+# coordinates leave a wall ~1e-7 of the scene's size off the water vertices it stands on (a pool's edge),
+# which a ray toward the light meets up to 1/|l·n| farther on (grazing on the wall).
+SELF_HIT = 1e-5
 MAX_MAP_SIZE = 4096  # texels per side of the underwater shadow map (at most)
 DEFAULT_TEXEL = 0.01  # m
 EMPTY = -np.inf  # stored height of texels no underwater surface covers (GPU: -FLT_MAX)
@@ -159,7 +163,9 @@ def vertex_light_visibility(water_vertices, light, occluders, stats=None, everyw
     water_vertices (V, 3) m; light a ``lights.Light``; occluders a list of ``OccluderMesh``
     (or (T, 3, 3) triangle arrays). A vertex is shadowed (0) when the segment from it to
     the light (a sun: the ray along l; a lamp: up to its position) meets an occluder's
-    triangle at 0 < t < t_max. Rays are cast only from the vertices the skip test leaves
+    triangle past ``SELF_HIT`` × the scene's size from it (a vertex on a wall's plane, where a
+    pool's water meets its wall, is not shadowed by that wall) and before the light. Rays are
+    cast only from the vertices the skip test leaves
     (``occluder_overlaps``: in an occluder's light-space box and farther from the light), against
     the occluders that have such vertices; with none, no ray is cast at all. ``stats`` (a dict,
     optional) receives ``occluders``, ``overlapping``, ``triangles``, ``rays`` and ``shadowed``.
@@ -181,11 +187,16 @@ def vertex_light_visibility(water_vertices, light, occluders, stats=None, everyw
         candidates = np.flatnonzero(np.logical_or.reduce(masks))
         info["triangles"], info["rays"] = len(tri), int(candidates.size)
         x = water[candidates]
+        # Rays start SELF_HIT × the scene's size past the vertex, so a water vertex lying on a wall's
+        # plane (a pool's edge) is not shadowed by the wall it touches.
+        size = max(float(np.ptp(np.concatenate([water, tri.reshape(-1, 3)]), axis=0).max()), 1e-9)
         if light.kind == SUN:
             direction, t_max = np.broadcast_to(_to_light(light), x.shape), np.inf
+            t_min = SELF_HIT * size
         else:
             direction, t_max = np.asarray(light.position, dtype=np.float64) - x, 1.0
-        hit = cached_bvh(tri).any_hit(x, direction, t_max)
+            t_min = SELF_HIT * size / np.maximum(np.linalg.norm(direction, axis=1), 1e-300)
+        hit = cached_bvh(tri).any_hit(x, direction, t_max, t_min)
         visibility[candidates[hit]] = 0.0
         info["shadowed"] = int(hit.sum())
     if stats is not None:
