@@ -136,7 +136,9 @@ def _through_medium(state, view, settings, mode, result, medium):
     if medium.clear:
         return
     # the reflected light never enters the water: its pass (irradiance, or albedo·E/π when shaded) as drawn
-    reflected = 0.0 if result.reflected is None else result.reflected.image.astype(np.float64)
+    reflected = 0.0
+    if result.reflected is not None and result.reflected.texture is not None:
+        reflected = resources.read_texture(result.reflected.texture, height, width)[:, :, :3].astype(np.float64)
     covered = result.covered
     albedo = resources.read_texture(gbuffer[2], height, width)
     ids = np.rint(albedo[:, :, 3]).astype(np.int64)  # the pixel's receiver (underwater shadows)

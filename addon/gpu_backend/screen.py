@@ -71,7 +71,8 @@ class ViewResult:
     timing: dict = field(default_factory=dict)
     drawn: int = 0
     cull_stats: dict = field(default_factory=dict)
-    reflected: object = None  # the reflected light's own ``ViewResult`` (already added to ``image``), or None
+    reflected: object = None  # the reflected light's own ``ViewResult`` (already added to ``image``; its
+    # ``texture`` is valid until the next render of that size), or None
 
 
 def mirrored_view(view):
@@ -302,9 +303,6 @@ class ScreenRenderer:
                 lap("reflected", fb)
         result = ViewResult(texture=out, timing=timing, drawn=draw_list.drawn, cull_stats=draw_list.stats,
                             reflected=reflected)
-        if readback and reflected is not None:
-            reflected.image = (np.zeros((height, width, 3), np.float32) if reflected.texture is None else
-                               resources.read_texture(reflected.texture, height, width)[:, :, :3].copy())
         if readback:
             result.image = resources.read_texture(out, height, width)[:, :, :3].copy()
             nrm = resources.read_texture(gbuffer[1], height, width)
