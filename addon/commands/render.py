@@ -105,8 +105,9 @@ def render(context, settings, log=print):
     stages = ", ".join(f"{name} {seconds * 1000:.0f} ms" for name, seconds in result.timing.items())
     reflected = "" if result.reflected is None else (f", {result.reflected.drawn} of {len(state.reflected.beams)} "
                                                      "reflected beams")
+    modes = mode if reflected_mode == mode or result.reflected is None else f"{mode}, reflected {reflected_mode}"
     log(f"rendered {settings.camera} frame {settings.frame} ({width}×{height}, {result.drawn} of {len(state.beams)} "
-        f"beams{reflected} drawn after {settings.culling} culling, {settings.render_pass}, {mode}) "
+        f"beams{reflected} drawn after {settings.culling} culling, {settings.render_pass}, {modes}) "
         f"on {renderer}: {stages}")
     log(shadow_report(state.passes))
     return result
