@@ -287,3 +287,58 @@ def test_gpu_view_matches_the_cpu_view_and_a_redraw_creates_nothing(side_state):
     cpu = view_irradiance(state, first.positions[covered], first.normals[covered], np.zeros(covered.sum(), int))
     peak = cpu.max()
     assert peak > 0.5 * closed_forms()[1] and np.abs(first.image[covered] - cpu).max() <= 1e-4 * peak
+
+
+@pytest.mark.gpu
+def test_camera_pass_casts_the_reflected_shadow_of_a_board(extension):
+    """A board 0.6 m over flat water between it and a wall above the water (tests/test_reflection.py's
+    scene) seen by a perspective camera: the screen passes with the reflected state's shadows (its reach
+    on the GPU, per pixel's receiver) leave the wall dark where the board's mirror image cuts the rays
+    (the closed-form band, less a margin), lit elsewhere within 1% of S·R(60°)·sin 60°, and agree with
+    the CPU at their G-buffer points (all but the band's edge pixels within 1e-4 of the peak)."""
+    from test_gpu import look_at
+    from test_reflection import TILT as TILT_DEGREES
+    from test_reflection import plane_receiver, water_scene
+
+    from addon.core.frame_state import FrameOptions, build_frame_state
+    from addon.core.light.reflection import reflected_frame_state
+    from addon.core.scene_data import OccluderMesh
+    from addon.gpu_backend import require_gpu
+    from addon.gpu_backend.screen import ScreenRenderer, View
+    from addon.pipeline import view_irradiance
+    from helpers import sun, sun_to_light
+    from reference.height_fields import WaveField
+    from reference.photon_tracer import Plane
+    from reference.reflected_photons import fresnel_reflectance
+
+    require_gpu()
+    wall = Plane.vertical_x(-1.5, -0.5, 0.5, 0.0, 1.5, 8, 8, facing=1)
+    board = np.array([[-1.45, -2.0, 0.6], [-1.2, -2.0, 0.6], [-1.2, 2.0, 0.6], [-1.45, 2.0, 0.6]])
+    occluder = OccluderMesh("board", board, np.array([[0, 1, 2], [0, 2, 3]]))
+    data = water_scene(WaveField.flat(), 65, sun(sun_to_light(TILT_DEGREES)), [plane_receiver("wall", wall)],
+                       [occluder])
+    state = build_frame_state(data, FrameOptions(normals="mesh"), 1)
+    state.reflected = reflected_frame_state(data, mesh=state.mesh)
+    assert state.reflected.reach is not None  # the board lies between the water and the wall
+    eye = np.array([0.6, 0.0, 0.8])
+    view = View(look_at(eye, np.array([-1.5, 0.0, 0.8]), PIXELS, PIXELS), eye, PIXELS, PIXELS)
+    renderer = ScreenRenderer()
+    try:
+        result = renderer.render(state, view, keep_gbuffer=True)
+    finally:
+        renderer.free()
+    covered = result.covered
+    z = result.positions[..., 2]
+    cot = 1.0 / math.tan(TILT)
+    margin = 0.02
+    band = covered & (z > 0.6 + 0.05 * cot + margin) & (z < 0.6 + 0.3 * cot - margin)
+    # the water (x ∈ [−1, 1]) reaches the wall (x = −1.5) from 0.5·cot 60° to 2.5·cot 60° up
+    lit = covered & (np.abs(result.positions[..., 1]) < 0.45) & (z > 0.5 * cot + margin) & (z < 1.45) & (
+        (z < 0.6 + 0.05 * cot - margin) | (z > 0.6 + 0.3 * cot + margin))
+    e_above = fresnel_reflectance(math.cos(TILT), IOR) * math.sin(TILT)
+    assert band.sum() > 50 and lit.sum() > 200
+    assert np.all(result.image[band] == 0.0)
+    assert np.allclose(result.image[lit][:, 0], e_above, rtol=0.01)
+    cpu = view_irradiance(state, result.positions[covered], result.normals[covered], np.zeros(covered.sum(), int))
+    close = np.abs(result.image[covered] - cpu).max(axis=1) <= 1e-4 * cpu.max()
+    assert close.mean() > 0.99
