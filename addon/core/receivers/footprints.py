@@ -73,6 +73,8 @@ PAIR_BYTES = 2048  # peak memory per (beam, triangle) pair in flight, bytes (mea
 MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 200 000 pairs
 FLAT_NORMALS = 1e-6  # corner normals differing by no more than this (rounding of a flat face) are flat-shaded
 HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
+FEW_TRIANGLES = 8  # receivers of at most this many usable triangles pair every beam with each (no binning)
+BOX_CHUNK = 16_384  # beams per pass of the few-triangle candidate test (measured)
 _BETA = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # (b₁, b₂) of the beam's corners
 
 
@@ -813,8 +815,12 @@ class _TriangleGrid:
             return
         self.bottom = float(self.z_lo[self.usable].min())
         depth = float(self.z_hi[self.usable].max()) - self.bottom
-        sheared = triangles[:, :, :2] - z[..., None] * self.shear
         self.box_lo, self.box_hi = fold(np.minimum, triangles[:, :, :2]), fold(np.maximum, triangles[:, :, :2])
+        self.few = len(self.usable) <= FEW_TRIANGLES
+        if self.few:  # every pair is tested (``_every_pair``): no grid
+            self.pad = 1e-9 * max(float(np.abs(triangles[self.usable]).max()), float(np.abs(beams.top).max()), 1.0)
+            return
+        sheared = triangles[:, :, :2] - z[..., None] * self.shear
 
         beam_size = float(np.median(_ptp(beams.top[:, :, :2]).max(axis=1)))
         tan = beams.slope - self.shear
@@ -902,6 +908,9 @@ class _TriangleGrid:
         return beam_abs[sub], (slab[sub] * self.cells[1] + cy) * self.cells[0] + cx
 
     def pairs(self, pair_budget):
+        if self.few:
+            yield from self._every_pair(pair_budget)
+            return
         count = len(self.beams)
         step = max(1, pair_budget // (4 * self.slabs))
         tri_count = len(self.triangles)
@@ -917,6 +926,44 @@ class _TriangleGrid:
                 beam_idx, tri_idx = beam_idx[keep], tri_idx[keep]
                 for first in range(0, len(beam_idx), pair_budget):
                     yield beam_idx[first:first + pair_budget], tri_idx[first:first + pair_budget]
+
+    def _every_pair(self, pair_budget):
+        """A receiver of a few triangles (a floor, a wall): every beam against each usable triangle
+        by ``_beams_meet``, ``BOX_CHUNK`` beams at a time, in the binned path's order (by beam,
+        then triangle), in chunks of at most ``pair_budget`` pairs."""
+        held, size = [], 0
+        for start in range(0, len(self.beams), BOX_CHUNK):
+            rows = slice(start, min(start + BOX_CHUNK, len(self.beams)))
+            meets = np.stack([self._beams_meet(t, rows) for t in self.usable], axis=1)  # (n, T')
+            beam_idx, which = np.nonzero(meets)
+            held.append((start + beam_idx, self.usable[which]))
+            size += len(beam_idx)
+            if size >= pair_budget or start + BOX_CHUNK >= len(self.beams):
+                beam_idx, tri_idx = (np.concatenate(v) for v in zip(*held))
+                whole = size - size % pair_budget if start + BOX_CHUNK < len(self.beams) else size
+                for first in range(0, whole, pair_budget):
+                    stop = min(first + pair_budget, whole)
+                    yield beam_idx[first:stop], tri_idx[first:stop]
+                held, size = [(beam_idx[whole:], tri_idx[whole:])], size - whole
+
+    def _beams_meet(self, t, rows):
+        """``_boxes_meet`` of beams ``rows`` (a slice) with the one triangle ``t``: (n,) bool."""
+        z_lo = self.z_lo[t]
+        z_hi = np.minimum(self.z_hi[t], self.beam_top[rows])
+        offset, slope = self.beams.offset[rows], self.beams.slope[rows]
+        corners = np.concatenate([offset + slope * z_lo, offset + slope * z_hi[:, None, None]], axis=1)
+        lo, hi = fold(np.minimum, corners), fold(np.maximum, corners)
+        meet = z_lo <= z_hi
+        meet &= (hi[:, 0] >= self.box_lo[t, 0] - self.pad) & (hi[:, 1] >= self.box_lo[t, 1] - self.pad)
+        meet &= (lo[:, 0] <= self.box_hi[t, 0] + self.pad) & (lo[:, 1] <= self.box_hi[t, 1] + self.pad)
+        shadow = self.triangles[t, :, :2]
+        orient = -1.0 if polygon_areas(shadow[None])[0] < 0.0 else 1.0
+        for a, b in _TRIANGLE_EDGES:  # the separating axes of the triangle's xy shadow
+            e = (shadow[b] - shadow[a]) * orient
+            best = (e[0] * ((hi[:, 1] if e[0] > 0.0 else lo[:, 1]) - shadow[a, 1])
+                    - e[1] * ((hi[:, 0] if e[1] < 0.0 else lo[:, 0]) - shadow[a, 0]))
+            meet &= best >= -self.pad * (np.abs(e).sum() + 1.0)
+        return meet
 
     def _boxes_meet(self, beam_idx, tri_idx):
         """The beam's xy box between the triangle's lowest height and min(its highest, the

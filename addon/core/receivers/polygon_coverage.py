@@ -14,6 +14,9 @@ import numpy as np
 
 from ..ranges import chunks_by_weight, expand_ranges
 
+EDGE_CHUNK = 24_576  # polygon edges per pass of ``CoverageAccumulator.add`` (measured: 8192 triangles)
+DENSE = 8  # rows (columns) an edge (row piece) may span and still be split by the dense per-count path
+
 
 def fold(op, a):
     """``op`` (a binary ufunc such as np.minimum) reduced over axis 1 of ``a`` (n, K, ...) by K
@@ -89,12 +92,15 @@ class CoverageAccumulator:
     def add(self, polygons, weights):
         polygons = np.asarray(polygons, dtype=np.float64)
         weights = np.asarray(weights, dtype=np.float64)
-        nxt = np.roll(np.arange(polygons.shape[1]), -1)
-        start, end = polygons, polygons[:, nxt]
-        w = np.broadcast_to(weights[:, None], start.shape[:2])
-        moving = start[..., 1] != end[..., 1]  # edges along a row add no cover
-        moving &= w != 0.0
-        self._add_edges(start[moving], end[moving], w[moving])
+        count, corners = polygons.shape[:2]
+        nxt = np.roll(np.arange(corners), -1)
+        step = max(1, EDGE_CHUNK // corners)
+        for first in range(0, count, step):  # chunks whose temporaries stay in the cache
+            part = polygons[first:first + step]
+            start, end = part.reshape(-1, 2), part[:, nxt].reshape(-1, 2)
+            w = np.repeat(np.broadcast_to(weights, len(polygons))[first:first + step], corners)
+            moving = (start[:, 1] != end[:, 1]) & (w != 0.0)  # edges along a row add no cover
+            self._add_edges(start[moving], end[moving], w[moving])
 
     def add_points(self, points, weights):
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -113,73 +119,114 @@ class CoverageAccumulator:
         return np.cumsum(rows, axis=1)[:, : self.width].ravel() + self.direct
 
     def _add_edges(self, start, end, w):
-        """Edges (E, 2) → (E, 2) with weights (E,): split at rows, then at columns.
+        """Edges (E, 2) → (E, 2) with weights (E,): split at texel rows into row pieces, each
+        (lower end first) with its signed cover sign·w·Δy, then ``_row_pieces``.
 
-        Edges inside one row, and row pieces inside one column (most of them), skip the
-        expansion; all (cell, value) terms of a chunk go into the buffer with one bincount."""
+        Edges crossing k ≤ ``DENSE`` rows are split together, k at a time, as (n, k + 1)
+        arrays of row crossings (no index expansion); longer ones through ``expand_ranges``."""
         up = end[:, 1] > start[:, 1]
-        lx, ly = np.where(up, start[:, 0], end[:, 0]), np.where(up, start[:, 1], end[:, 1])  # lower end
-        hx, hy = np.where(up, end[:, 0], start[:, 0]), np.where(up, end[:, 1], start[:, 1])
+        low = np.where(up[:, None], start, end)
+        high = np.where(up[:, None], end, start)
+        lx, ly, hx, hy = low[:, 0], low[:, 1], high[:, 0], high[:, 1]
         sign = np.where(up, -w, w)  # an upward edge on the right of the area covers its left
         y0 = np.maximum(ly, 0.0)
         y1 = np.minimum(hy, float(self.height))
         live = y1 > y0
-        lx, ly, hx, hy, sign, y0, y1 = (v[live] for v in (lx, ly, hx, hy, sign, y0, y1))
-        row0 = np.floor(y0).astype(np.int64)
-        rows = np.ceil(y1).astype(np.int64) - row0
-        single = rows == 1
-        parts = [(row0[single], y0[single], y1[single], lx[single], ly[single], hx[single], hy[single], sign[single])]
-        many = np.flatnonzero(~single)
-        for a, b in chunks_by_weight(rows[many], self.budget):
-            owner, rank = expand_ranges(rows[many[a:b]])
-            e = many[a:b][owner]
-            row = row0[e] + rank
-            ya, yb = np.maximum(y0[e], row), np.minimum(y1[e], row + 1.0)
-            parts.append((row, ya, yb, lx[e], ly[e], hx[e], hy[e], sign[e]))
-        for row, ya, yb, ax, ay, bx, by, sgn in parts:
-            span = by - ay
-            xa = ax + (ya - ay) / span * (bx - ax)
-            xb = ax + (yb - ay) / span * (bx - ax)
-            for index, value in self._row_segment_terms(row, xa, xb, sgn * (yb - ya)):
-                self.acc += np.bincount(index, weights=value, minlength=len(self.acc))
+        if not live.all():
+            live = np.flatnonzero(live)
+            lx, ly, hx, sign, y0, y1, hy = (v[live] for v in (lx, ly, hx, sign, y0, y1, hy))
+        if not len(y0):
+            return
+        slope = (hx - lx) / (hy - ly)  # dx/dy: hy > ly on every moving edge
+        row0 = np.floor(y0)
+        rows = (np.ceil(y1) - row0).astype(np.int64)
+        parts = []
+        for k, e in _count_groups(rows, DENSE):
+            if k:
+                ys = row0[e, None] + np.arange(k + 1.0)  # the row lines crossed, the ends clipped to the grid
+                ys[:, 0], ys[:, k] = y0[e], y1[e]
+                xs = lx[e, None] + (ys - ly[e, None]) * slope[e, None]
+                parts.append(((row0[e, None] + np.arange(k)).ravel(), xs[:, :-1].ravel(), xs[:, 1:].ravel(),
+                              (sign[e, None] * (ys[:, 1:] - ys[:, :-1])).ravel()))
+                continue
+            for a, b in chunks_by_weight(rows[e], self.budget):  # long edges, a budget of pieces at a time
+                owner, rank = expand_ranges(rows[e[a:b]])
+                s = e[a:b][owner]
+                row = row0[s] + rank
+                ya, yb = np.maximum(y0[s], row), np.minimum(y1[s], row + 1.0)
+                self._row_pieces(row, lx[s] + (ya - ly[s]) * slope[s], lx[s] + (yb - ly[s]) * slope[s],
+                                 sign[s] * (yb - ya))
+        if parts:
+            self._row_pieces(*(np.concatenate(p) if len(parts) > 1 else p[0] for p in zip(*parts)))
 
-    def _row_segment_terms(self, row, xa, xb, value):
-        """(cell, value) terms of segments inside one texel row each (``value`` = sign·weight·Δy),
-        in chunks: split at columns into (area, cover) pairs.
+    def _row_pieces(self, row, xa, xb, value):
+        """Straight segments xa → xb inside texel row ``row`` each, of signed cover ``value``:
+        their (cell, value) terms into ``acc`` with one bincount.
 
-        The part of a segment left of the grid covers the whole row (it goes to column 0);
-        the part right of it changes nothing; the rest is split at every column line."""
-        left = np.minimum(xa, xb)
-        right = np.maximum(xa, xb)
-        span = right - left
-        sloped = span > 0.0
-        left_part = np.where(sloped, np.clip(np.divide(-left, span, out=np.zeros_like(span), where=sloped), 0.0, 1.0),
-                             (left < 0.0).astype(np.float64))
-        outside = np.flatnonzero(left_part != 0.0)
-        lo = np.clip(left, 0.0, float(self.width))
-        hi = np.clip(right, 0.0, float(self.width))
-        col0 = np.minimum(np.floor(lo), self.width).astype(np.int64)
-        cols = np.maximum(np.ceil(hi).astype(np.int64) - col0, 1)
-        one = np.flatnonzero(cols == 1)
-        many = np.flatnonzero(cols > 1)
-        pieces = [(one, col0[one], lo[one], hi[one])]
-        for a, b in chunks_by_weight(cols[many], self.budget):
-            owner, rank = expand_ranges(cols[many[a:b]])
-            s = many[a:b][owner]
-            col = col0[s] + rank
-            pieces.append((s, col, np.maximum(lo[s], col), np.minimum(hi[s], col + 1.0)))
-        for k, (s, col, x0, x1) in enumerate(pieces):
-            frac = np.where(sloped[s], np.divide(x1 - x0, span[s], out=np.zeros_like(x0), where=sloped[s]),
-                            (left[s] >= 0.0).astype(np.float64))
-            mid = 0.5 * (x0 + x1) - col
-            piece = value[s] * frac  # this piece's share of the cover (the segment is straight)
-            base = row[s] * self.stride + col
-            index = [base, base + 1]
-            terms = [piece * (1.0 - mid), piece * mid]
-            if k == 0 and len(outside):
-                index.append(row[outside] * self.stride)
-                terms.append(value[outside] * left_part[outside])
-            yield np.concatenate(index), np.concatenate(terms)
+        A segment's region on its right covers, in column c, Φ(c + 1) − Φ(c) of the row, with
+        Φ(u) = value·∫₀¹ (u − x(t))⁺ dt (zero left of the segment, quadratic across it, linear
+        right of it); ``acc`` (summed along the row by ``result``) takes its second differences,
+        nonzero only from the segment's first column to one past its last: k + 1 terms for a
+        segment over k columns. Column 0 takes Φ(1) − Φ(0) (the part of a segment left of the
+        grid covers the whole row); the part right of it changes nothing. Computed in each
+        segment's own frame (its first column at 0) so the digits stay those of a texel."""
+        lo, hi = np.minimum(xa, xb), np.maximum(xa, xb)
+        keep = lo < self.width
+        if not keep.all():
+            keep = np.flatnonzero(keep)
+            row, lo, hi, value = row[keep], lo[keep], hi[keep], value[keep]
+        first = np.maximum(np.floor(lo), 0.0)
+        last = np.maximum(np.minimum(np.floor(hi) + 1.0, self.width + 1.0), first)
+        terms = (last - first).astype(np.int64) + 1
+        lo -= first
+        hi -= first
+        span = hi - lo
+        inv = np.divide(0.5, span, out=np.zeros_like(span), where=span > 0.0)
+        base = row.astype(np.int64) * self.stride + first.astype(np.int64)
+        edge = first == 0.0
+        index, values = [], []
+        alone = (terms == 2) & (lo >= 0.0)  # inside one column c: v·(1 − m) in c, v·m in c + 1, m the middle
+        if alone.any():
+            e = np.flatnonzero(alone)
+            mid = 0.5 * (lo[e] + hi[e])
+            v = value[e]
+            index += [base[e], base[e] + 1]
+            values += [v - v * mid, v * mid]
+            terms = np.where(alone, -1, terms)  # done
+        for k, e in _count_groups(terms, DENSE):
+            if k:
+                t = np.arange(-1.0, k + 1.0)  # u − first at the k + 2 points the differences need
+                lo_e, hi_e = lo[e, None], hi[e, None]
+                inside = np.minimum(np.maximum(t, lo_e), hi_e) - lo_e
+                phi = inside * inside * inv[e, None] + np.maximum(t - hi_e, 0.0)
+                phi[:, 0] = np.where(edge[e], phi[:, 1], phi[:, 0])
+                index.append((base[e, None] + np.arange(k)).ravel())
+                values.append((value[e, None] * (phi[:, 2:] - 2.0 * phi[:, 1:-1] + phi[:, :-2])).ravel())
+                continue
+            for a, b in chunks_by_weight(terms[e], self.budget):  # long pieces, a budget of terms at a time
+                owner, rank = expand_ranges(terms[e[a:b]])
+                s = e[a:b][owner]
+                t = rank.astype(np.float64)
+                phi = []
+                for u in (t - 1.0, t, t + 1.0):
+                    inside = np.minimum(np.maximum(u, lo[s]), hi[s]) - lo[s]
+                    phi.append(inside * inside * inv[s] + np.maximum(u - hi[s], 0.0))
+                phi[0] = np.where(edge[s] & (rank == 0), phi[1], phi[0])
+                self.acc += np.bincount(base[s] + rank, weights=value[s] * (phi[2] - 2.0 * phi[1] + phi[0]),
+                                        minlength=len(self.acc))
+        if index:
+            self.acc += np.bincount(np.concatenate(index), weights=np.concatenate(values), minlength=len(self.acc))
+
+
+def _count_groups(counts, most):
+    """(k, rows whose count is k) for each k = 1 … ``most`` present (a slice when every row has
+    it), then (0, rows whose count exceeds ``most``) if any; rows counted below 1 are in none."""
+    present = np.bincount(np.clip(counts, 0, most + 1), minlength=most + 2)  # counts < 1: in no group
+    for k in range(1, most + 1):
+        if present[k]:
+            yield k, (slice(None) if present[k] == len(counts) else np.flatnonzero(counts == k))
+    if present[most + 1]:
+        yield 0, np.flatnonzero(counts > most)
 
 
 def split_segments(start, end, width, height, budget=2_000_000):
