@@ -13,7 +13,14 @@ in its own process (``--worker``), the two taking turns ``--repeats`` times; eac
 this tree also its ``FrameState.timing`` per stage), the texel integration and the writing; the
 table holds the best run of each tree (their medians over frames), read as ratios.
 ``--baseline``: a tree (a ``git archive`` of an older commit) to compare with; without it, this
-tree alone.
+tree alone. With a baseline the two trees' images of every frame are compared (rel-L1 and the
+largest texel difference over the peak): a faster path must give the same image to rounding.
+
+The machine's limit (``--splat``, on by default where Blender's gpu module draws): in this tree's
+process, after its frames, the water's triangles (79 202 at 200²) projected straight down onto the
+floor's UV square are splatted additively into a 512² RGBA32F target and read back (the builtin
+uniform-colour shader, best of 7); the table gives each tree's later frames as a multiple of it.
+Time is CPU wall time of a shared machine: read the ratios of one run, not absolute seconds.
 """
 
 import argparse
@@ -25,10 +32,12 @@ import sys
 import tempfile
 import time
 
+import numpy as np
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def worker(root, frames, grid, resolution):
+def worker(root, frames, grid, resolution, splat=True):
     sys.path[:0] = [root, os.path.join(root, "tests"), os.path.join(root, "bench")]
     from accuracy_scenes import SCENES, scene_data
 
@@ -41,7 +50,7 @@ def worker(root, frames, grid, resolution):
     out = tempfile.mkdtemp(prefix="cv-framecost-")
     settings = BakeSettings(frames=(1, frames), out_dir=out, resolution=resolution)
     options = FrameOptions()  # the bake's defaults: normals auto (cubic: no custom normals), exact
-    rows, previous = [], None
+    rows, previous, images = [], None, []
     for frame in range(frames):
         moved = WaveField(field.amplitudes, field.kx, field.ky, field.phases + 0.35 * frame, z0=field.z0)
         data = scene_data(moved, grid)
@@ -49,6 +58,7 @@ def worker(root, frames, grid, resolution):
         state = build_frame_state(data, options, frame + 1, previous)
         built = time.perf_counter() - started
         record = bake_frame(state, settings)
+        images.append(read_exr(record["receivers"]["Floor"]["exr"]))
         row = {"build": built, "irradiance": record["timing"]["irradiance"], "write": record["timing"]["write"]}
         row.update({f"stage:{k}": v for k, v in getattr(state, "timing", {}).items()})
         rows.append(row)
@@ -57,13 +67,62 @@ def worker(root, frames, grid, resolution):
     # frame 1 alone (the topology's first: nothing cached) and the median of the frames after it
     first = rows[0]
     later = {k: statistics.median(r.get(k, 0.0) for r in rows[1:]) for k in keys} if len(rows) > 1 else first
-    print(json.dumps({"first": first, "later": later, "beams": len(state.beams),
-                      "triangles": len(data.water.triangles)}))
+    images_path = os.path.join(out, "images.npy")
+    np.save(images_path, np.stack(images))
+    print(json.dumps({"first": first, "later": later, "beams": len(state.beams), "images": images_path,
+                      "triangles": len(data.water.triangles),
+                      "splat": splat_limit(data.water, resolution) if splat else None}))
 
 
-def run_tree(root, args):
+def read_exr(path):
+    """The first channel (H, W) of an EXR the bake wrote, through Blender's image loader."""
+    import bpy
+
+    image = bpy.data.images.load(path, check_existing=False)
+    try:
+        width, height = image.size
+        pixels = np.empty(width * height * 4, dtype=np.float32)
+        image.pixels.foreach_get(pixels)
+        return pixels.reshape(height, width, 4)[:, :, 0].copy()
+    finally:
+        bpy.data.images.remove(image)
+
+
+def splat_limit(water, resolution, repeats=7):
+    """Seconds (best of ``repeats``) to splat the water's triangles, projected straight down onto
+    the floor's UV square (4×4 m, so they have the footprints' count and size), additively into a
+    ``resolution``² RGBA32F target and read it back; None where the gpu module cannot draw."""
+    from addon.gpu_backend.status import gpu_status
+
+    if not gpu_status()[0]:
+        return None
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    corners = water.vertices[water.triangles][:, :, :2].reshape(-1, 2) / 2.0  # x, y ∈ [−2, 2] m → NDC
+    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+    batch = batch_for_shader(shader, "TRIS", {"pos": corners.astype(np.float32)})
+    texture = gpu.types.GPUTexture((resolution, resolution), format="RGBA32F")
+    target = gpu.types.GPUFrameBuffer(color_slots=(texture,))
+    best = np.inf
+    for _ in range(repeats):
+        started = time.perf_counter()
+        with target.bind():
+            target.clear(color=(0.0, 0.0, 0.0, 0.0))
+            gpu.state.blend_set("ADDITIVE")
+            shader.bind()
+            shader.uniform_float("color", (1e-3, 0.0, 0.0, 1.0))
+            batch.draw(shader)
+            gpu.state.blend_set("NONE")
+        pixels = np.asarray(texture.read(), dtype=np.float32)
+        best = min(best, time.perf_counter() - started)
+    assert pixels[..., 0].sum() > 0.0  # the splat drew
+    return best
+
+
+def run_tree(root, args, splat=False):
     command = [sys.executable, os.path.abspath(__file__), "--worker", root, "--frames", str(args.frames),
-               "--grid", str(args.grid), "--resolution", str(args.resolution)]
+               "--grid", str(args.grid), "--resolution", str(args.resolution)] + (["--splat"] if splat else [])
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -75,18 +134,23 @@ def main(argv):
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--grid", type=int, default=200)
     parser.add_argument("--resolution", type=int, default=512)
+    parser.add_argument("--no-splat", action="store_true", help="skip the machine's limit (the GPU splat)")
     parser.add_argument("--worker", default=None)
+    parser.add_argument("--splat", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        worker(args.worker, args.frames, args.grid, args.resolution)
+        worker(args.worker, args.frames, args.grid, args.resolution, args.splat)
         return
     trees = {"this tree": REPO}
     if args.baseline:
         trees = {"baseline": os.path.abspath(args.baseline), **trees}
-    best = {}
+    best, splats, images = {}, [], {}
     for _ in range(args.repeats):
         for name, root in trees.items():  # taking turns
-            result = run_tree(root, args)
+            result = run_tree(root, args, splat=name == "this tree" and not args.no_splat)
+            if result.get("splat") is not None:
+                splats.append(result["splat"])
+            images[name] = np.load(result["images"])
             total = sum(result["later"][k] for k in ("build", "irradiance", "write"))
             if name not in best or total < best[name][0]:
                 best[name] = (total, result)
@@ -105,6 +169,18 @@ def main(argv):
         build = new["later"]["build"] / base["later"]["build"]
         print(f"later frames: this tree / baseline = {n / b:.2f} (build {build:.2f}); {new['beams']} beams, "
               f"{new['triangles']} triangles")
+        old, now = images["baseline"], images["this tree"]
+        rel = np.abs(now - old).sum() / max(float(np.abs(old).sum()), 1e-30)
+        peak = np.abs(now - old).max() / max(float(np.abs(old).max()), 1e-30)
+        same = "the same values" if np.array_equal(now, old) else "they differ"
+        print(f"images, this tree against the baseline, {len(old)} frames: rel-L1 {rel:.2e}, largest texel "
+              f"difference {peak:.2e} of the peak (float32 EXRs: {same})")
+    if splats:
+        limit = min(splats)
+        print(f"the machine's limit (GPU splat of {best['this tree'][1]['triangles']} triangles into a "
+              f"{args.resolution}² float target + readback, best of {7 * len(splats)}): {limit:.4f} s")
+        for name, (total, _) in best.items():
+            print(f"  {name}: later frames {total:.3f} s = {total / limit:.1f}× the limit (goal ≤ 10×)")
 
 
 if __name__ == "__main__":
