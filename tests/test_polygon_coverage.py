@@ -175,3 +175,68 @@ def test_linear_density_is_exact_in_every_texel():
     both.add(polys, density)
     both.add_linear(polys, density, w0, gx, gy)
     np.testing.assert_allclose(both.result(), plain.result() + acc.result(), atol=1e-10 * scale)
+
+
+def test_long_edges_and_wide_rows_match_per_texel_clipping():
+    """Polygons spanning more rows and columns than the dense path takes (``DENSE``), thin slivers
+    along a row and a column, and ones reaching past every side of a 24×20 grid, in several
+    chunks of ``EDGE_CHUNK``: each texel equals the scalar clipped reference to 1e-11 texel²."""
+    from addon.core.receivers import polygon_coverage
+
+    rng = np.random.default_rng(9)
+    width, height = 24, 20
+    polys = [_random_convex(rng, rng.uniform([-3.0, -3.0], [width + 3.0, height + 3.0]), rng.uniform(4.0, 14.0), 5)
+             for _ in range(6)]
+    polys += [np.array([[0.5, 3.2], [23.7, 3.25], [0.6, 3.4], [0.5, 3.3], [0.5, 3.3]]),  # a sliver along a row
+              np.array([[7.2, -1.0], [7.3, 21.0], [7.25, 21.0], [7.2, 5.0], [7.2, 5.0]])]  # along a column
+    polys = np.stack(polys)
+    weights = rng.uniform(0.5, 2.0, len(polys))
+    expected = sum(w * reference_coverage(p, width, height) for p, w in zip(polys, weights))
+    chunk = polygon_coverage.EDGE_CHUNK
+    try:
+        polygon_coverage.EDGE_CHUNK = 10  # two polygons a pass
+        got = coverage(polys, weights, width, height)
+    finally:
+        polygon_coverage.EDGE_CHUNK = chunk
+    np.testing.assert_allclose(got, expected, atol=1e-11)
+    np.testing.assert_allclose(coverage(polys, weights, width, height), expected, atol=1e-11)
+
+
+def test_shared_edges_of_a_mesh_are_added_once_and_exactly():
+    """``add_mesh``: a 12×10 jittered grid of triangles (folded ones included, weights of either
+    sign) whose corners are named by vertex ids equals the per-texel clipped reference of every
+    triangle to 1e-10 of the scale; a corner moved in one triangle only (same ids, other point)
+    is added apart, not merged; fewer edges reach the rows than ``add`` sends."""
+    from addon.core.receivers.polygon_coverage import CoverageAccumulator
+
+    rng = np.random.default_rng(11)
+    nx, ny, width, height = 12, 10, 16, 13
+    gx, gy = np.meshgrid(np.linspace(-0.5, width + 0.5, nx + 1), np.linspace(0.3, height - 0.3, ny + 1))
+    points = np.stack([gx, gy], axis=-1).reshape(-1, 2) + rng.uniform(-0.45, 0.45, ((nx + 1) * (ny + 1), 2))
+    ids = []
+    for j in range(ny):
+        for i in range(nx):
+            a, b, c, d = j * (nx + 1) + i, j * (nx + 1) + i + 1, (j + 1) * (nx + 1) + i, (j + 1) * (nx + 1) + i + 1
+            ids += [[a, b, d], [a, d, c]]
+    ids = np.array(ids)
+    polys = points[ids].copy()
+    polys[5, 1] += [0.3, 0.2]  # the same ids, another point: its edges are not its neighbours'
+    weights = rng.uniform(-1.0, 3.0, len(ids))
+    expected = sum(w * reference_coverage(p, width, height) for p, w in zip(polys, weights))
+    sent = []
+
+    class Counting(CoverageAccumulator):
+        def _add_edges(self, start, end, w):
+            sent.append(len(start))
+            super()._add_edges(start, end, w)
+
+    mesh = Counting(width, height)
+    mesh.add_mesh(polys, weights, ids)
+    merged = sum(sent)
+    sent.clear()
+    plain = Counting(width, height)
+    plain.add(polys, weights)
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(mesh.result().reshape(height, width), expected, atol=1e-10 * scale)
+    np.testing.assert_allclose(plain.result().reshape(height, width), expected, atol=1e-10 * scale)
+    assert merged < 0.7 * sum(sent)

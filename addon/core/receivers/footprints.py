@@ -73,6 +73,7 @@ PAIR_BYTES = 2048  # peak memory per (beam, triangle) pair in flight, bytes (mea
 MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 200 000 pairs
 FLAT_NORMALS = 1e-6  # corner normals differing by no more than this (rounding of a flat face) are flat-shaded
 HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
+DEPOSIT_CHUNK = 16_384  # pairs deposited together at most: their temporaries stay in the cache (measured)
 FEW_TRIANGLES = 8  # receivers of at most this many usable triangles pair every beam with each (no binning)
 BOX_CHUNK = 16_384  # beams per pass of the few-triangle candidate test (measured)
 _BETA = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # (b₁, b₂) of the beam's corners
@@ -134,7 +135,7 @@ def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=N
     if len(beams) and len(planes):
         for band in receiver_bands(planes.positions, max(1, pair_budget // 4)):
             stats["bands"] += 1
-            for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band], pair_budget):
+            for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band], min(pair_budget, DEPOSIT_CHUNK)):
                 tri_idx = band[tri_idx]
                 done = deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow, weights, tolerance,
                                      pair_budget, stats)
@@ -327,7 +328,8 @@ def _deposit_beams(beams, planes, beam_idx, tri_idx, sub, flux, shadow, weights)
         weigh.set_beta(rows, beta[rows])
     part = rows[inside]
     _deposit(planes, tri_idx[part], texel[inside], texel[inside], power[part], flux,
-             None if sub is None else beta[part], _take(weigh, part))
+             None if sub is None else beta[part], _take(weigh, part),
+             beams.vertex_ids[beam_idx[part]] if sub is None else None)
     rows, texel = rows[straddle], texel[straddle]
     _deposit(planes, tri_idx[rows], texel, _clip_to_triangle(planes, tri_idx[rows], texel), power[rows], flux,
              None if sub is None else beta[rows], _take(weigh, rows))
@@ -534,7 +536,7 @@ def lit_factor(beta, z, heights, bias):
     return np.where(lit.all(axis=(1, 2)), 1.0, np.clip(factor, 0.0, 1.0))
 
 
-def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None):
+def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None, ids=None):
     """Spread ``power`` (n,) over each ``footprint`` (n, K, 2) texel polygon with uniform
     density and add the part inside ``clipped`` (the footprint ∩ triangle). Collapsed
     footprints: one that is a point puts it in the texel holding it (if the triangle holds it,
@@ -542,7 +544,9 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
     density projects onto it (``_deposit_segments``; ``beta`` (n, K, 2) the footprint's
     barycentrics, the beam's corners if None). ``weigh``: a ``_Weights`` view of these rows or
     None: each polygon's deposit times its weight at the polygon's centroid (a point: there; a
-    segment: its middle inside the triangle)."""
+    segment: its middle inside the triangle). ``ids``: (n, K) water vertex ids of the corners
+    of footprints that are whole beams inside their triangles (so neighbours share edges:
+    ``CoverageAccumulator.add_mesh``), or None."""
     if not len(tri):
         return
     area = polygon_areas(footprint)
@@ -569,7 +573,10 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
         alone &= np.all((cell >= 0.0) & (cell < [flux.width, flux.height]), axis=1)
         index = (cell[alone, 1] * flux.width + cell[alone, 0]).astype(np.int64)
         flux.add_cells(index, density[spread[alone]] * clipped_area[spread[alone]])
-        flux.add(poly[~alone], density[spread[~alone]])
+        if ids is None:
+            flux.add(poly[~alone], density[spread[~alone]])
+        else:  # edges shared with neighbouring footprints go once: |tri| · 1e-16 apart from ``add``
+            flux.add_mesh(poly[~alone], density[spread[~alone]], ids[spread[~alone]])
     if point.any():
         rows = np.flatnonzero(point)
         centre = footprint[rows].mean(axis=1)

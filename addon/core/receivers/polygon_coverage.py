@@ -102,6 +102,44 @@ class CoverageAccumulator:
             moving = (start[:, 1] != end[:, 1]) & (w != 0.0)  # edges along a row add no cover
             self._add_edges(start[moving], end[moving], w[moving])
 
+    def add_mesh(self, polygons, weights, ids):
+        """``add`` for polygons (n, K, 2) that share edges, as footprints of beams from one water
+        mesh do: ids (n, K) integers naming their corners. An edge met in several polygons
+        between corners of the same two ids and at bitwise the same two points is added once
+        with the sum of their weights, signed by its direction in each (its cover is linear
+        in the weight and changes sign with the direction): the same sum regrouped, about half
+        the edges of a mesh. Edges whose points differ are added apart."""
+        polygons = np.asarray(polygons, dtype=np.float64)
+        count, corners = polygons.shape[:2]
+        if count < 2:
+            return self.add(polygons, weights)
+        weights = np.broadcast_to(np.asarray(weights, dtype=np.float64), count)
+        ids = np.asarray(ids, dtype=np.int64).reshape(count, corners)
+        nxt = np.roll(np.arange(corners), -1)
+        step = max(1, EDGE_CHUNK // corners)
+        for first in range(0, count, step):
+            part, w = polygons[first:first + step], weights[first:first + step]
+            a, b = ids[first:first + step].ravel(), ids[first:first + step, nxt].ravel()
+            start, end = part.reshape(-1, 2), part[:, nxt].reshape(-1, 2)
+            w = np.repeat(w, corners)
+            moving = (start[:, 1] != end[:, 1]) & (w != 0.0) & (a != b)
+            forward = a < b
+            start, end = np.where(forward[:, None], start, end), np.where(forward[:, None], end, start)
+            w = np.where(forward, w, -w)
+            key = np.minimum(a, b) * (int(ids.max(initial=0)) + 1) + np.maximum(a, b)
+            live = np.flatnonzero(moving)
+            _, head, group = np.unique(key[live], return_index=True, return_inverse=True)
+            same = np.all((start[live] == start[live[head]][group]) & (end[live] == end[live[head]][group]), axis=1)
+            shared = np.bincount(group[same], weights=w[live[same]], minlength=len(head))
+            head = live[head[shared != 0.0]]
+            shared = shared[shared != 0.0]
+            apart = live[~same]
+            self._add_edges(np.concatenate([start[head], start[apart]]), np.concatenate([end[head], end[apart]]),
+                            np.concatenate([shared, w[apart]]))
+            alone = ~moving & (start[:, 1] != end[:, 1]) & (w != 0.0)  # degenerate ids (a == b): as ``add``
+            if alone.any():
+                self._add_edges(start[alone], end[alone], w[alone])
+
     def add_points(self, points, weights):
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         weights = np.asarray(weights, dtype=np.float64).reshape(-1)
