@@ -237,7 +237,8 @@ def _draw_uv_exact(state, index, resolution, backend, medium=None):
                                       resolution, resolution, state=state, receiver=index)
     else:
         rows = np.sort(state.cull((), boxes=state.receiver_boxes[index:index + 1]).rows)
-        arrays = (state.beams.subset(rows), receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
+        beams = state.beams if len(rows) == len(state.beams) else state.beams.subset(rows)  # all: no copy
+        arrays = (beams, receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
         blocked = _blocked_below(state, rows, index)
         result = (integrate_texels(*arrays, blocked_below=blocked) if medium is None
                   else integrate_texels_absorbed(*arrays, medium, blocked_below=blocked))

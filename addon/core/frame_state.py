@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .light.beams import BeamSet, build_beams
-from .light.hierarchy import BeamHierarchy
+from .light.hierarchy import BeamHierarchy, CullResult
 from .occlusion import shadows as shadow_casting
 from .water import normals as water_normals_module
 from .water import refine as refinement
@@ -66,6 +66,8 @@ class FrameState:
     timing: dict = field(default_factory=dict)
     planner: object = field(default=None, repr=False, compare=False)
     gpu: object = field(default=None, repr=False, compare=False)
+    # box-only queries the build answered: {boxes' bytes: (the BeamSet asked about, its CullResult)}
+    answered: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def receivers(self):
@@ -99,6 +101,9 @@ class FrameState:
         hierarchical: True / False to choose; None (default): ``CullPlanner``'s cost model (the
         same beams and spans either way)."""
         boxes = self.receiver_boxes if boxes is None else boxes
+        key = np.asarray(boxes, dtype=np.float64).tobytes() if not len(planes) else None
+        if key in self.answered and self.answered[key][0] is self.beams:
+            return self.answered[key][1]  # e.g. a bake of one receiver: the frame build's own query
         if hierarchical is None:
             if self.planner is None:
                 self.planner = CullPlanner()
@@ -278,10 +283,12 @@ def build_frame_state(data, options, frame, previous=None):
         passes["shadow_cull"] = "skipped: " + ("S_min = 1 culls nothing" if visibility is not None
                                                else "no occluder shadows the water")
     planner = CullPlanner()
+    answered = {}
     if len(beams) and len(boxes):
-        beams, passes["unreached"] = _drop_unreached(beams, hierarchy, boxes, z_bottom, "unreached" in options.force,
-                                                     planner)
+        beams, passes["unreached"], every = _drop_unreached(beams, hierarchy, boxes, z_bottom,
+                                                            "unreached" in options.force, planner)
         passes["hierarchy"] = planner.record()
+        answered[boxes.tobytes()] = (beams, every)  # the query for these beams (one receiver: its own)
         clock.lap("unreached")
     reach = None
     if options.shadows:
@@ -296,7 +303,7 @@ def build_frame_state(data, options, frame, previous=None):
             passes["underwater_shadows"] = "skipped: no underwater object lies between the water and another"
         clock.lap("underwater")
     return FrameState(frame, data, beams, hierarchy, boxes, z_bottom, warnings=list(data.warnings), reach=reach,
-                      passes=passes, mesh=mesh, timing=clock.timing, planner=planner)
+                      passes=passes, mesh=mesh, timing=clock.timing, planner=planner, answered=answered)
 
 
 # The cost model of shadow culling (µs; measured on the 2-core machine of docs/performance.md with
@@ -350,16 +357,20 @@ def energy_culled(beams, fraction):
 
 def _drop_unreached(beams, hierarchy, boxes, z_bottom, forced, planner=None):
     """Beams whose parent beams reach no receiver's box lit nothing any receiver shows: dropped
-    (and the hierarchy updated for the rest) unless ``forced``. Returns (beams, what happened)."""
+    (and the hierarchy updated for the rest) unless ``forced``. Returns (beams, what happened,
+    the query's ``CullResult`` for the beams returned: every one of them, with its span)."""
     hierarchical = True if planner is None else planner.choose(hierarchy, len(beams), (), boxes)
-    rows = np.sort(hierarchy.cull_and_clamp((), boxes, hierarchical=hierarchical, pad=SPAN_PAD).rows)
+    result = hierarchy.cull_and_clamp((), boxes, hierarchical=hierarchical, pad=SPAN_PAD)
+    rows = np.sort(result.rows)
     if forced:
-        return beams, f"forced: {len(beams) - len(rows)} beams that reach no receiver kept"
+        return beams, f"forced: {len(beams) - len(rows)} beams that reach no receiver kept", result
     if len(rows) == len(beams):
-        return beams, "every beam reaches a receiver"
+        return beams, "every beam reaches a receiver", result
     kept = beams.subset(rows)
     hierarchy.update(kept, z_bottom, levels=False)
-    return kept, {"dropped": len(beams) - len(rows), "kept": len(rows)}
+    order = np.argsort(result.rows, kind="stable")  # kept beam i is beam rows[i]: the same box test and span
+    again = CullResult(np.arange(len(rows)), result.z_lo[order], result.z_hi[order], dict(result.stats))
+    return kept, {"dropped": len(beams) - len(rows), "kept": len(rows)}, again
 
 
 def _refined(mesh, options, light, ior, boxes):

@@ -327,7 +327,8 @@ def _deposit_beams(beams, planes, beam_idx, tri_idx, sub, flux, shadow, weights)
     if weigh is not None:
         weigh.set_beta(rows, beta[rows])
     part = rows[inside]
-    _deposit(planes, tri_idx[part], texel[inside], texel[inside], power[part], flux,
+    footprint = texel[inside]
+    _deposit(planes, tri_idx[part], footprint, footprint, power[part], flux,
              None if sub is None else beta[part], _take(weigh, part),
              beams.vertex_ids[beam_idx[part]] if sub is None else None)
     rows, texel = rows[straddle], texel[straddle]
@@ -554,7 +555,7 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
     point = extent <= TINY_EXTENT
     collapsed = (np.abs(area) <= COLLAPSED * extent * extent) & ~point
     flat = point | collapsed
-    clipped_area = polygon_areas(clipped)
+    clipped_area = area if clipped is footprint else polygon_areas(clipped)  # the same: wholly inside
     ratio = np.divide(clipped_area, area, out=np.zeros_like(area), where=~flat)
     # Convex footprints keep 0 ≤ ratio ≤ 1 exactly; a footprint folded on a tilted plane
     # (first-order corners) may not: never deposit more than the beam carries, or less than 0.

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..ranges import chunks_by_weight, expand_ranges
 
-EDGE_CHUNK = 24_576  # polygon edges per pass of ``CoverageAccumulator.add`` (measured: 8192 triangles)
+EDGE_CHUNK = 49_152  # polygon edges per pass of ``CoverageAccumulator.add`` (measured: a 16 384-pair deposit in one)
 DENSE = 8  # rows (columns) an edge (row piece) may span and still be split by the dense per-count path
 
 
