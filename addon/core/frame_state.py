@@ -327,9 +327,11 @@ def shadow_cull_decision(beams, visibility, triangles, forced=False, downstream_
     drop). Returns {"run", "why", "partly_lit", "predicted_cost_ms", "predicted_saving_ms"};
     ``forced`` runs it whatever the model says.
     """
-    ids = np.asarray(beams.vertex_ids, dtype=np.int64)
-    vis = np.asarray(visibility, dtype=np.float64)
-    partly = int(np.count_nonzero(np.min(vis[ids], axis=1) < 1.0)) if len(ids) else 0
+    ids = beams.vertex_ids
+    shaded = np.asarray(visibility) < 1.0  # per vertex; a beam is partly lit where any corner is shaded
+    partly = 0
+    if len(ids) and shaded.any():
+        partly = int(np.count_nonzero(shaded[ids[:, 0]] | shaded[ids[:, 1]] | shaded[ids[:, 2]]))
     cost = 1e-3 * (CULL_US_PER_TRIANGLE * triangles + UPDATE_US_PER_BEAM * len(ids))
     saving = 1e-3 * downstream_us * CULLED_SHARE_OF_PARTLY_LIT * partly
     run = forced or saving > cost
