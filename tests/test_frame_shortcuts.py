@@ -95,3 +95,22 @@ def test_one_receiver_bake_reuses_the_builds_cull_and_matches_photons():
 
     state.beams = state.beams.subset(np.arange(0, len(state.beams), 2))
     assert state.cull((), boxes=box) is not state.answered[box.tobytes()][1]
+
+
+def test_patch_areas_are_kept_per_receiver_and_stay_exact():
+    """The patch areas of a receiver are made once and reused while its texel corners and
+    m² per texel are the same: a 4×4 m floor at 64² texels has (4/64)² m² in every texel, twice;
+    the floor moved to 2×2 m gets its own, (2/64)², not the first one's."""
+    beams = field_beams(ISSUE_FIELD, ISSUE_EXTENT, 30, sun(ISSUE_TO_LIGHT))
+    footprints._PATCHES.clear()
+    big = [footprints.integrate_texels(beams, *floor(-2.0, 2.0, -2.0, 2.0, 0.0), 64, 64) for _ in range(2)]
+    assert len(footprints._PATCHES) == 1
+    for result in big:
+        np.testing.assert_allclose(result.patch_area, (4.0 / 64) ** 2, rtol=1e-12)
+    np.testing.assert_array_equal(big[0].irradiance, big[1].irradiance)
+    small = footprints.integrate_texels(beams, *floor(-1.0, 1.0, -1.0, 1.0, 0.0), 64, 64)
+    assert len(footprints._PATCHES) == 2
+    np.testing.assert_allclose(small.patch_area, (2.0 / 64) ** 2, rtol=1e-12)
+    small.patch_area[0] = 7.0  # the results are the caller's to change
+    np.testing.assert_allclose(footprints.integrate_texels(beams, *floor(-1.0, 1.0, -1.0, 1.0, 0.0), 64, 64)
+                               .patch_area, (2.0 / 64) ** 2, rtol=1e-12)

@@ -169,16 +169,36 @@ def receiver_bands(triangles, size):
 def texel_means(planes, texel_flux, width, height, pairs=0):
     """``TexelIntegral`` from the flux landing in each texel (H·W,) W and the receiver's
     ``ReceiverPlanes``: patch areas Σ |triangle ∩ texel| · m2_per_texel, texels covered by
-    less than ``MIN_COVERAGE`` of their square left 0."""
+    less than ``MIN_COVERAGE`` of their square left 0 (``patch_areas``)."""
+    area, covered = patch_areas(planes, width, height)
+    texel_flux = np.where(covered, np.maximum(texel_flux, 0.0), 0.0)
+    irradiance = np.divide(texel_flux, area, out=np.zeros_like(area), where=covered)
+    return TexelIntegral(irradiance, np.where(covered, area, 0.0), float(texel_flux.sum()), pairs)
+
+
+_PATCHES = {}  # the last few receivers' patch areas: {(W, H, texel corners, m² per texel): (area, covered)}
+PATCH_CACHE_SIZE = 4
+
+
+def patch_areas(planes, width, height):
+    """(area (H·W,) m² of receiver surface in each texel, covered (H·W,) texels covered by more than
+    ``MIN_COVERAGE`` of their square with area > 0) of ``ReceiverPlanes``; kept for the last
+    ``PATCH_CACHE_SIZE`` receivers, keyed by their exact texel corners and m² per texel (the same
+    receiver in every frame of an animation costs nothing after the first)."""
+    key = (int(width), int(height), planes.texel_corners.tobytes(), planes.m2_per_texel.tobytes())
+    if key in _PATCHES:
+        return _PATCHES[key]
     surface = CoverageAccumulator(width, height)
     surface.add(planes.texel_corners, planes.m2_per_texel * np.sign(planes.texel_area))
     coverage = CoverageAccumulator(width, height)
     coverage.add(planes.texel_corners, np.sign(planes.texel_area))
     area = surface.result()
     covered = (coverage.result() > MIN_COVERAGE) & (area > 0.0)
-    texel_flux = np.where(covered, np.maximum(texel_flux, 0.0), 0.0)
-    irradiance = np.divide(texel_flux, area, out=np.zeros_like(area), where=covered)
-    return TexelIntegral(irradiance, np.where(covered, area, 0.0), float(texel_flux.sum()), pairs)
+    area.flags.writeable = covered.flags.writeable = False  # shared by every frame that asks
+    while len(_PATCHES) >= PATCH_CACHE_SIZE:
+        _PATCHES.pop(next(iter(_PATCHES)))
+    _PATCHES[key] = (area, covered)
+    return area, covered
 
 
 @dataclass
