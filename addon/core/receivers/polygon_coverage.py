@@ -223,14 +223,23 @@ class CoverageAccumulator:
         base = row.astype(np.int64) * self.stride + first.astype(np.int64)
         edge = first == 0.0
         index, values = [], []
-        alone = (terms == 2) & (lo >= 0.0)  # inside one column c: v·(1 − m) in c, v·m in c + 1, m the middle
+        inside = lo >= 0.0
+        alone = (terms == 2) & inside  # inside one column c: v·(1 − m) in c, v·m in c + 1, m the middle
         if alone.any():
             e = np.flatnonzero(alone)
             mid = 0.5 * (lo[e] + hi[e])
             v = value[e]
             index += [base[e], base[e] + 1]
             values += [v - v * mid, v * mid]
-            terms = np.where(alone, -1, terms)  # done
+        pair = (terms == 3) & inside  # across one column line (hi − first < 2 when terms is 3 and lo ≥ 0):
+        if pair.any():  # Φ at first + 1 is a = (1 − lo)²/(2·span), so the terms are a, 2 − m − 2a, m − 1 + a
+            e = np.flatnonzero(pair)
+            mid = 0.5 * (lo[e] + hi[e])
+            a = (1.0 - lo[e]) ** 2 * inv[e]
+            v = value[e]
+            index += [base[e], base[e] + 1, base[e] + 2]
+            values += [v * a, v * (2.0 - mid - 2.0 * a), v * (mid - 1.0 + a)]
+        terms = np.where(alone | pair, -1, terms)  # done
         for k, e in _count_groups(terms, DENSE):
             if k:
                 t = np.arange(-1.0, k + 1.0)  # u − first at the k + 2 points the differences need
