@@ -962,7 +962,8 @@ class _TriangleGrid:
         held, size = [], 0
         for start in range(0, len(self.beams), BOX_CHUNK):
             rows = slice(start, min(start + BOX_CHUNK, len(self.beams)))
-            meets = np.stack([self._beams_meet(t, rows) for t in self.usable], axis=1)  # (n, T')
+            boxes = {}  # the beams' boxes over each height range met (a floor's two triangles share one)
+            meets = np.stack([self._beams_meet(t, rows, boxes) for t in self.usable], axis=1)  # (n, T')
             beam_idx, which = np.nonzero(meets)
             held.append((start + beam_idx, self.usable[which]))
             size += len(beam_idx)
@@ -974,14 +975,23 @@ class _TriangleGrid:
                     yield beam_idx[first:stop], tri_idx[first:stop]
                 held, size = [(beam_idx[whole:], tri_idx[whole:])], size - whole
 
-    def _beams_meet(self, t, rows):
-        """``_boxes_meet`` of beams ``rows`` (a slice) with the one triangle ``t``: (n,) bool."""
-        z_lo = self.z_lo[t]
-        z_hi = np.minimum(self.z_hi[t], self.beam_top[rows])
-        offset, slope = self.beams.offset[rows], self.beams.slope[rows]
-        corners = np.concatenate([offset + slope * z_lo, offset + slope * z_hi[:, None, None]], axis=1)
-        lo, hi = fold(np.minimum, corners), fold(np.maximum, corners)
-        meet = z_lo <= z_hi
+    def _beams_meet(self, t, rows, boxes):
+        """``_boxes_meet`` of beams ``rows`` (a slice) with the one triangle ``t``: (n,) bool.
+        boxes: {(z_lo, z_hi): the beams' xy boxes over that height range and where it is not
+        empty}, filled here and shared by the triangles of one chunk of beams."""
+        key = (float(self.z_lo[t]), float(self.z_hi[t]))
+        if key not in boxes:
+            z_lo, top = self.z_lo[t], self.beam_top[rows]
+            offset, slope = self.beams.offset[rows], self.beams.slope[rows]
+            low = offset + slope * z_lo
+            if self.z_hi[t] == z_lo:  # a level triangle: where the range is not empty both heights are z_lo
+                boxes[key] = (fold(np.minimum, low), fold(np.maximum, low), top >= z_lo)
+            else:
+                z_hi = np.minimum(self.z_hi[t], top)
+                corners = np.concatenate([low, offset + slope * z_hi[:, None, None]], axis=1)
+                boxes[key] = (fold(np.minimum, corners), fold(np.maximum, corners), z_lo <= z_hi)
+        lo, hi, live = boxes[key]
+        meet = live.copy()
         meet &= (hi[:, 0] >= self.box_lo[t, 0] - self.pad) & (hi[:, 1] >= self.box_lo[t, 1] - self.pad)
         meet &= (lo[:, 0] <= self.box_hi[t, 0] + self.pad) & (lo[:, 1] <= self.box_hi[t, 1] + self.pad)
         shadow = self.triangles[t, :, :2]
