@@ -114,3 +114,25 @@ def test_patch_areas_are_kept_per_receiver_and_stay_exact():
     small.patch_area[0] = 7.0  # the results are the caller's to change
     np.testing.assert_allclose(footprints.integrate_texels(beams, *floor(-1.0, 1.0, -1.0, 1.0, 0.0), 64, 64)
                                .patch_area, (2.0 / 64) ** 2, rtol=1e-12)
+
+
+def test_unreached_query_reindexed_for_the_kept_beams_flat_and_hierarchical():
+    """``_drop_unreached`` through the hierarchy (its rows in node order) and flat (sorted): the
+    query it hands on for the beams it kept has the rows and spans of a fresh query of the
+    updated hierarchy, both ways."""
+    from addon.core.frame_state import CullPlanner, _drop_unreached
+    from addon.core.light.hierarchy import BeamHierarchy
+
+    data = _wave_scene(60)
+    state = build_frame_state(data, FrameOptions(shadows=False), 1)
+    boxes = np.array([[[-1.9, -1.9, 0.0], [0.3, 1.2, 0.0]], [[0.5, -1.0, 0.0], [1.6, 0.4, 0.2]]])
+    for planner in (None, CullPlanner()):  # None: hierarchical
+        hierarchy = BeamHierarchy.build(state.mesh.vertices, state.mesh.triangles)
+        hierarchy.update(state.beams, state.z_bottom, levels=planner is None)
+        kept, what, again = _drop_unreached(state.beams, hierarchy, boxes, state.z_bottom, False, planner)
+        assert 0 < len(kept) < len(state.beams) and what["kept"] == len(kept)
+        fresh = hierarchy.cull_and_clamp((), boxes, hierarchical=False, pad=SPAN_PAD)
+        a, b = np.argsort(again.rows), np.argsort(fresh.rows)
+        np.testing.assert_array_equal(again.rows[a], fresh.rows[b])
+        np.testing.assert_array_equal(again.z_lo[a], fresh.z_lo[b])
+        np.testing.assert_array_equal(again.z_hi[a], fresh.z_hi[b])

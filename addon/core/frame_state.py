@@ -363,14 +363,16 @@ def _drop_unreached(beams, hierarchy, boxes, z_bottom, forced, planner=None):
     the query's ``CullResult`` for the beams returned: every one of them, with its span)."""
     hierarchical = True if planner is None else planner.choose(hierarchy, len(beams), (), boxes)
     result = hierarchy.cull_and_clamp((), boxes, hierarchical=hierarchical, pad=SPAN_PAD)
-    rows = np.sort(result.rows)
+    ordered = bool(np.all(result.rows[1:] > result.rows[:-1]))  # a flat query's rows come sorted
+    order = slice(None) if ordered else np.argsort(result.rows, kind="stable")
+    rows = result.rows[order]
     if forced:
         return beams, f"forced: {len(beams) - len(rows)} beams that reach no receiver kept", result
     if len(rows) == len(beams):
         return beams, "every beam reaches a receiver", result
     kept = beams.subset(rows)
     hierarchy.update(kept, z_bottom, levels=False)
-    order = np.argsort(result.rows, kind="stable")  # kept beam i is beam rows[i]: the same box test and span
+    # kept beam i is beam rows[i]: the same box test and span
     again = CullResult(np.arange(len(rows)), result.z_lo[order], result.z_hi[order], dict(result.stats))
     return kept, {"dropped": len(beams) - len(rows), "kept": len(rows)}, again
 
