@@ -73,6 +73,9 @@ PAIR_BYTES = 2048  # peak memory per (beam, triangle) pair in flight, bytes (mea
 MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 200 000 pairs
 FLAT_NORMALS = 1e-6  # corner normals differing by no more than this (rounding of a flat face) are flat-shaded
 HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
+DEPOSIT_CHUNK = 16_384  # pairs deposited together at most: their temporaries stay in the cache (measured)
+FEW_TRIANGLES = 8  # receivers of at most this many usable triangles pair every beam with each (no binning)
+BOX_CHUNK = 16_384  # beams per pass of the few-triangle candidate test (measured)
 _BETA = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # (b₁, b₂) of the beam's corners
 
 
@@ -132,7 +135,7 @@ def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=N
     if len(beams) and len(planes):
         for band in receiver_bands(planes.positions, max(1, pair_budget // 4)):
             stats["bands"] += 1
-            for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band], pair_budget):
+            for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band], min(pair_budget, DEPOSIT_CHUNK)):
                 tri_idx = band[tri_idx]
                 done = deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow, weights, tolerance,
                                      pair_budget, stats)
@@ -166,16 +169,36 @@ def receiver_bands(triangles, size):
 def texel_means(planes, texel_flux, width, height, pairs=0):
     """``TexelIntegral`` from the flux landing in each texel (H·W,) W and the receiver's
     ``ReceiverPlanes``: patch areas Σ |triangle ∩ texel| · m2_per_texel, texels covered by
-    less than ``MIN_COVERAGE`` of their square left 0."""
+    less than ``MIN_COVERAGE`` of their square left 0 (``patch_areas``)."""
+    area, covered = patch_areas(planes, width, height)
+    texel_flux = np.where(covered, np.maximum(texel_flux, 0.0), 0.0)
+    irradiance = np.divide(texel_flux, area, out=np.zeros_like(area), where=covered)
+    return TexelIntegral(irradiance, np.where(covered, area, 0.0), float(texel_flux.sum()), pairs)
+
+
+_PATCHES = {}  # the last few receivers' patch areas: {(W, H, texel corners, m² per texel): (area, covered)}
+PATCH_CACHE_SIZE = 4
+
+
+def patch_areas(planes, width, height):
+    """(area (H·W,) m² of receiver surface in each texel, covered (H·W,) texels covered by more than
+    ``MIN_COVERAGE`` of their square with area > 0) of ``ReceiverPlanes``; kept for the last
+    ``PATCH_CACHE_SIZE`` receivers, keyed by their exact texel corners and m² per texel (the same
+    receiver in every frame of an animation costs nothing after the first)."""
+    key = (int(width), int(height), planes.texel_corners.tobytes(), planes.m2_per_texel.tobytes())
+    if key in _PATCHES:
+        return _PATCHES[key]
     surface = CoverageAccumulator(width, height)
     surface.add(planes.texel_corners, planes.m2_per_texel * np.sign(planes.texel_area))
     coverage = CoverageAccumulator(width, height)
     coverage.add(planes.texel_corners, np.sign(planes.texel_area))
     area = surface.result()
     covered = (coverage.result() > MIN_COVERAGE) & (area > 0.0)
-    texel_flux = np.where(covered, np.maximum(texel_flux, 0.0), 0.0)
-    irradiance = np.divide(texel_flux, area, out=np.zeros_like(area), where=covered)
-    return TexelIntegral(irradiance, np.where(covered, area, 0.0), float(texel_flux.sum()), pairs)
+    area.flags.writeable = covered.flags.writeable = False  # shared by every frame that asks
+    while len(_PATCHES) >= PATCH_CACHE_SIZE:
+        _PATCHES.pop(next(iter(_PATCHES)))
+    _PATCHES[key] = (area, covered)
+    return area, covered
 
 
 @dataclass
@@ -324,8 +347,10 @@ def _deposit_beams(beams, planes, beam_idx, tri_idx, sub, flux, shadow, weights)
     if weigh is not None:
         weigh.set_beta(rows, beta[rows])
     part = rows[inside]
-    _deposit(planes, tri_idx[part], texel[inside], texel[inside], power[part], flux,
-             None if sub is None else beta[part], _take(weigh, part))
+    footprint = texel[inside]
+    _deposit(planes, tri_idx[part], footprint, footprint, power[part], flux,
+             None if sub is None else beta[part], _take(weigh, part),
+             beams.vertex_ids[beam_idx[part]] if sub is None else None)
     rows, texel = rows[straddle], texel[straddle]
     _deposit(planes, tri_idx[rows], texel, _clip_to_triangle(planes, tri_idx[rows], texel), power[rows], flux,
              None if sub is None else beta[rows], _take(weigh, rows))
@@ -532,7 +557,7 @@ def lit_factor(beta, z, heights, bias):
     return np.where(lit.all(axis=(1, 2)), 1.0, np.clip(factor, 0.0, 1.0))
 
 
-def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None):
+def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None, ids=None):
     """Spread ``power`` (n,) over each ``footprint`` (n, K, 2) texel polygon with uniform
     density and add the part inside ``clipped`` (the footprint ∩ triangle). Collapsed
     footprints: one that is a point puts it in the texel holding it (if the triangle holds it,
@@ -540,7 +565,9 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
     density projects onto it (``_deposit_segments``; ``beta`` (n, K, 2) the footprint's
     barycentrics, the beam's corners if None). ``weigh``: a ``_Weights`` view of these rows or
     None: each polygon's deposit times its weight at the polygon's centroid (a point: there; a
-    segment: its middle inside the triangle)."""
+    segment: its middle inside the triangle). ``ids``: (n, K) water vertex ids of the corners
+    of footprints that are whole beams inside their triangles (so neighbours share edges:
+    ``CoverageAccumulator.add_mesh``), or None."""
     if not len(tri):
         return
     area = polygon_areas(footprint)
@@ -548,7 +575,7 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
     point = extent <= TINY_EXTENT
     collapsed = (np.abs(area) <= COLLAPSED * extent * extent) & ~point
     flat = point | collapsed
-    clipped_area = polygon_areas(clipped)
+    clipped_area = area if clipped is footprint else polygon_areas(clipped)  # the same: wholly inside
     ratio = np.divide(clipped_area, area, out=np.zeros_like(area), where=~flat)
     # Convex footprints keep 0 ≤ ratio ≤ 1 exactly; a footprint folded on a tilted plane
     # (first-order corners) may not: never deposit more than the beam carries, or less than 0.
@@ -567,7 +594,10 @@ def _deposit(planes, tri, footprint, clipped, power, flux, beta=None, weigh=None
         alone &= np.all((cell >= 0.0) & (cell < [flux.width, flux.height]), axis=1)
         index = (cell[alone, 1] * flux.width + cell[alone, 0]).astype(np.int64)
         flux.add_cells(index, density[spread[alone]] * clipped_area[spread[alone]])
-        flux.add(poly[~alone], density[spread[~alone]])
+        if ids is None:
+            flux.add(poly[~alone], density[spread[~alone]])
+        else:  # edges shared with neighbouring footprints go once: |tri| · 1e-16 apart from ``add``
+            flux.add_mesh(poly[~alone], density[spread[~alone]], ids[spread[~alone]])
     if point.any():
         rows = np.flatnonzero(point)
         centre = footprint[rows].mean(axis=1)
@@ -813,8 +843,12 @@ class _TriangleGrid:
             return
         self.bottom = float(self.z_lo[self.usable].min())
         depth = float(self.z_hi[self.usable].max()) - self.bottom
-        sheared = triangles[:, :, :2] - z[..., None] * self.shear
         self.box_lo, self.box_hi = fold(np.minimum, triangles[:, :, :2]), fold(np.maximum, triangles[:, :, :2])
+        self.few = len(self.usable) <= FEW_TRIANGLES
+        if self.few:  # every pair is tested (``_every_pair``): no grid
+            self.pad = 1e-9 * max(float(np.abs(triangles[self.usable]).max()), float(np.abs(beams.top).max()), 1.0)
+            return
+        sheared = triangles[:, :, :2] - z[..., None] * self.shear
 
         beam_size = float(np.median(_ptp(beams.top[:, :, :2]).max(axis=1)))
         tan = beams.slope - self.shear
@@ -902,6 +936,9 @@ class _TriangleGrid:
         return beam_abs[sub], (slab[sub] * self.cells[1] + cy) * self.cells[0] + cx
 
     def pairs(self, pair_budget):
+        if self.few:
+            yield from self._every_pair(pair_budget)
+            return
         count = len(self.beams)
         step = max(1, pair_budget // (4 * self.slabs))
         tri_count = len(self.triangles)
@@ -917,6 +954,54 @@ class _TriangleGrid:
                 beam_idx, tri_idx = beam_idx[keep], tri_idx[keep]
                 for first in range(0, len(beam_idx), pair_budget):
                     yield beam_idx[first:first + pair_budget], tri_idx[first:first + pair_budget]
+
+    def _every_pair(self, pair_budget):
+        """A receiver of a few triangles (a floor, a wall): every beam against each usable triangle
+        by ``_beams_meet``, ``BOX_CHUNK`` beams at a time, in the binned path's order (by beam,
+        then triangle), in chunks of at most ``pair_budget`` pairs."""
+        held, size = [], 0
+        for start in range(0, len(self.beams), BOX_CHUNK):
+            rows = slice(start, min(start + BOX_CHUNK, len(self.beams)))
+            boxes = {}  # the beams' boxes over each height range met (a floor's two triangles share one)
+            meets = np.stack([self._beams_meet(t, rows, boxes) for t in self.usable], axis=1)  # (n, T')
+            beam_idx, which = np.nonzero(meets)
+            held.append((start + beam_idx, self.usable[which]))
+            size += len(beam_idx)
+            if size >= pair_budget or start + BOX_CHUNK >= len(self.beams):
+                beam_idx, tri_idx = (np.concatenate(v) for v in zip(*held))
+                whole = size - size % pair_budget if start + BOX_CHUNK < len(self.beams) else size
+                for first in range(0, whole, pair_budget):
+                    stop = min(first + pair_budget, whole)
+                    yield beam_idx[first:stop], tri_idx[first:stop]
+                held, size = [(beam_idx[whole:], tri_idx[whole:])], size - whole
+
+    def _beams_meet(self, t, rows, boxes):
+        """``_boxes_meet`` of beams ``rows`` (a slice) with the one triangle ``t``: (n,) bool.
+        boxes: {(z_lo, z_hi): the beams' xy boxes over that height range and where it is not
+        empty}, filled here and shared by the triangles of one chunk of beams."""
+        key = (float(self.z_lo[t]), float(self.z_hi[t]))
+        if key not in boxes:
+            z_lo, top = self.z_lo[t], self.beam_top[rows]
+            offset, slope = self.beams.offset[rows], self.beams.slope[rows]
+            low = offset + slope * z_lo
+            if self.z_hi[t] == z_lo:  # a level triangle: where the range is not empty both heights are z_lo
+                boxes[key] = (fold(np.minimum, low), fold(np.maximum, low), top >= z_lo)
+            else:
+                z_hi = np.minimum(self.z_hi[t], top)
+                corners = np.concatenate([low, offset + slope * z_hi[:, None, None]], axis=1)
+                boxes[key] = (fold(np.minimum, corners), fold(np.maximum, corners), z_lo <= z_hi)
+        lo, hi, live = boxes[key]
+        meet = live.copy()
+        meet &= (hi[:, 0] >= self.box_lo[t, 0] - self.pad) & (hi[:, 1] >= self.box_lo[t, 1] - self.pad)
+        meet &= (lo[:, 0] <= self.box_hi[t, 0] + self.pad) & (lo[:, 1] <= self.box_hi[t, 1] + self.pad)
+        shadow = self.triangles[t, :, :2]
+        orient = -1.0 if polygon_areas(shadow[None])[0] < 0.0 else 1.0
+        for a, b in _TRIANGLE_EDGES:  # the separating axes of the triangle's xy shadow
+            e = (shadow[b] - shadow[a]) * orient
+            best = (e[0] * ((hi[:, 1] if e[0] > 0.0 else lo[:, 1]) - shadow[a, 1])
+                    - e[1] * ((hi[:, 0] if e[1] < 0.0 else lo[:, 0]) - shadow[a, 0]))
+            meet &= best >= -self.pad * (np.abs(e).sum() + 1.0)
+        return meet
 
     def _boxes_meet(self, beam_idx, tri_idx):
         """The beam's xy box between the triangle's lowest height and min(its highest, the
