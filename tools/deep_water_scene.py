@@ -16,7 +16,7 @@ import sys
 import bpy
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples"))
-import pool_scene  # noqa: E402
+import pool_scene
 
 HALF, DEPTH = 8.0, 6.0  # m
 
