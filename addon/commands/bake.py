@@ -26,7 +26,16 @@ from ..blender.settings import REPORT_FILE, BakeSettings, check_bake, receiver_f
 from ..blender.settings_schema import pixel_fields
 from ..blender.vdb import VOLUME_FOLDER, require_openvdb, write_volume
 from ..core.errors import CausticInputError
-from ..core.io.image_io import TEMP_PREFIX, png16_counts, write_exr, write_png, write_png16
+from ..core.io.image_io import (
+    TEMP_PREFIX,
+    encode_png,
+    png16_counts,
+    worker_pool,
+    write_bytes_atomic,
+    write_exr,
+    write_png,
+    write_png16,
+)
 from ..core.io.plain_json import plain
 from ..core.planning.diagnosis import check_float32_range, fits_float32, unlit_receiver
 from ..core.planning.fingerprint import fingerprint
@@ -407,7 +416,17 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         folder = os.path.join(settings.out_dir, folders[receiver.name])
         os.makedirs(folder, exist_ok=True)
         path = os.path.join(folder, f"{frame:04d}.exr")
-        clipped = write_exr(path, image, half=settings.half)
+        pool = worker_pool()  # None: one thread, each file encoded and written here in turn
+        preview = os.path.join(folder, f"{frame:04d}.png")
+        encoded = None  # the preview's PNG bytes, encoded on the pool while the EXR is written
+        if pool is not None and settings.previews and not settings.png16:
+            encoded = preview_png(image, reference, pool)
+        try:
+            clipped = write_exr(path, image, half=settings.half, pool=pool)
+        except BaseException:
+            if encoded is not None:
+                encoded.cancel()  # (a running one ends by itself: it only computes)
+            raise
         written.append(path)
         pause_at("inside", frame)
         entry = {"exr": path, "samples": baked.samples, "max_irradiance": float(image.max(initial=0.0))}
@@ -420,8 +439,10 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
             write_png16(os.path.join(folder, f"{frame:04d}.png"), counts)
             written.append(os.path.join(folder, f"{frame:04d}.png"))
         elif settings.previews:
-            preview = os.path.join(folder, f"{frame:04d}.png")
-            write_png(preview, preview_rgb8(image, reference))
+            if encoded is None:
+                write_png(preview, preview_rgb8(image, reference))
+            else:  # the file is made here, after the EXR: the same order as with one thread
+                write_bytes_atomic(preview, encoded.result())
             written.append(preview)
         del baked, image  # one receiver's image in memory at a time
         timing["write"] += time.perf_counter() - clock
@@ -469,3 +490,47 @@ def preview_rgb8(image, reference, band_rows=256):
         srgb = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
         out[first:first + band_rows] = np.clip(np.round(srgb * 255.0), 0, 255)
     return out
+
+
+PREVIEW_BAND = 64  # rows of the preview tone-mapped per task on the pool
+
+
+class _PooledRows:
+    """(H, W, 3) uint8 rows of ``preview_rgb8``, tone-mapped in ``PREVIEW_BAND``-row bands on a
+    pool; a row slice waits for the bands it covers (``encode_png`` takes it as an image)."""
+
+    def __init__(self, image, reference, pool):
+        self.shape = image.shape
+        self.bands = [pool.submit(preview_rgb8, image[first:first + PREVIEW_BAND], reference)
+                      for first in range(0, len(image), PREVIEW_BAND)]
+
+    def __getitem__(self, rows):
+        start, stop, _ = rows.indices(self.shape[0])
+        first, last = start // PREVIEW_BAND, (stop - 1) // PREVIEW_BAND
+        parts = np.concatenate([self.bands[b].result() for b in range(first, last + 1)])
+        return parts[start - first * PREVIEW_BAND:stop - first * PREVIEW_BAND]
+
+    def cancel(self):
+        for band in self.bands:
+            band.cancel()
+
+
+def preview_png(image, reference, pool):
+    """The preview PNG's bytes (``encode_png(preview_rgb8(image, reference))``, the same bytes)
+    made on ``pool``: ``.result()`` gives them (or raises the encoding's error), ``.cancel()``
+    drops what has not started. The bands are tone-mapped on the pool, then compressed in order
+    by one task submitted after them (so it waits only on tasks already taken: no deadlock)."""
+    return _PreviewJob(image, reference, pool)
+
+
+class _PreviewJob:
+    def __init__(self, image, reference, pool):
+        self.rows = _PooledRows(image, reference, pool)
+        self.future = pool.submit(encode_png, self.rows)
+
+    def result(self):
+        return self.future.result()
+
+    def cancel(self):
+        self.future.cancel()
+        self.rows.cancel()

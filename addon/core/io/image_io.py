@@ -8,7 +8,9 @@ so a crash never leaves a half-written image. Images are given bottom row first
 import os
 import struct
 import tempfile
+import threading
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -25,15 +27,43 @@ PNG_ZIP_LEVEL = 3
 TEMP_PREFIX = ".tmp-"  # files being written; renamed into place when whole
 HALF_MAX = float(np.finfo(np.float16).max)  # 65504, the largest finite half float
 _umask = None  # the process umask, read on the first write (reading it means setting it)
+# Threads that encode a file's parts (the EXR's ZIP blocks, the preview's tone-mapped bands):
+# os.cpu_count() capped here; 1 = no pool, every file encoded and written on the caller's thread.
+# zlib and numpy release the GIL, and every part is encoded alone and put in its place in order,
+# so the file's bytes are the same for any thread count (tests/test_image_io.py).
+MAX_THREADS = 2
+_pool = None
+_pool_lock = threading.Lock()
 
 
-def write_exr(path, rgb, half=False):
+def thread_count():
+    """Threads the writing uses: os.cpu_count() capped at ``MAX_THREADS`` (at least 1)."""
+    return max(1, min(os.cpu_count() or 1, MAX_THREADS))
+
+
+def worker_pool():
+    """The process's pool of ``thread_count()`` encoding threads (made on first use), or None for
+    one thread. Its tasks only compute (no file is opened in them): a task's error is raised where
+    its result is taken, on the writing thread."""
+    global _pool
+    if thread_count() <= 1:
+        return None
+    with _pool_lock:
+        if _pool is None:
+            # one worker more than the threads: a task may wait on others (the preview's
+            # compressor on its tone-mapped bands, submitted before it, so never a deadlock)
+            _pool = ThreadPoolExecutor(max_workers=thread_count() + 1, thread_name_prefix="caustic-write")
+        return _pool
+
+
+def write_exr(path, rgb, half=False, pool=None):
     """Write ``rgb`` (H, W, 3) as a scanline OpenEXR of R, G, B (ZIP compressed): float32, or
     half floats when ``half`` (values beyond ±65504 are clipped to it, never made infinite).
 
     Streams one 16-line block at a time (cast, compress, write), so memory beyond ``rgb``
-    stays a block's worth whatever the size. Returns the number of samples clipped (always 0
-    for float32).
+    stays a block's worth whatever the size; with a ``pool`` (``worker_pool()``) the blocks are
+    encoded on its threads, a few ahead of the one written: the same bytes. Returns the number
+    of samples clipped (always 0 for float32).
     """
     rgb = np.asarray(rgb)
     sample, kind = ("<f2", _EXR_HALF) if half else ("<f4", _EXR_FLOAT)
@@ -54,6 +84,22 @@ def write_exr(path, rgb, half=False):
         header += name + b"\0" + kind + b"\0" + struct.pack("<i", len(value)) + value
     header += b"\0"
     starts = range(0, height, _ZIP_LINES)
+
+    def block(y):  # one block per 16 lines (top row first), not per pixel: (bytes, samples clipped)
+        lines = np.asarray(rgb[max(height - y - _ZIP_LINES, 0):height - y][::-1], dtype=np.float32)
+        clipped = 0
+        if half:
+            clipped = int(np.count_nonzero(np.abs(lines) > HALF_MAX))
+            lines = np.clip(lines, -HALF_MAX, HALF_MAX)
+        planar = lines[:, :, ::-1].transpose(0, 2, 1)  # per line: all B, then all G, then all R
+        raw = np.ascontiguousarray(planar, dtype=sample).tobytes()
+        packed = zlib.compress(_exr_predict(raw), EXR_ZIP_LEVEL)
+        return (packed if len(packed) < len(raw) else raw), clipped
+
+    if pool is None:
+        blocks = map(block, starts)  # streamed: one block in memory at a time
+    else:  # encoded on the pool, a window of blocks ahead; written here in order
+        blocks = _in_order(pool, block, starts, window=4 * thread_count())
     clipped = 0
 
     def write(handle):
@@ -62,23 +108,41 @@ def write_exr(path, rgb, half=False):
         offset = len(header) + 8 * len(starts)
         handle.write(bytes(8 * len(starts)))  # the offset table, filled in below
         offsets = []
-        for y in starts:  # one block per 16 lines (top row first), not per pixel
-            lines = np.asarray(rgb[max(height - y - _ZIP_LINES, 0):height - y][::-1], dtype=np.float32)
-            if half:
-                clipped += int(np.count_nonzero(np.abs(lines) > HALF_MAX))
-                lines = np.clip(lines, -HALF_MAX, HALF_MAX)
-            planar = lines[:, :, ::-1].transpose(0, 2, 1)  # per line: all B, then all G, then all R
-            raw = np.ascontiguousarray(planar, dtype=sample).tobytes()
-            packed = zlib.compress(_exr_predict(raw), EXR_ZIP_LEVEL)
-            data = packed if len(packed) < len(raw) else raw
+        for y, (data, cut) in zip(starts, blocks):
+            clipped += cut
             offsets.append(offset)
             handle.write(struct.pack("<ii", y, len(data)) + data)
             offset += 8 + len(data)
         handle.seek(len(header))
         handle.write(struct.pack(f"<{len(offsets)}Q", *offsets))
 
-    _write_atomic(path, write)
+    try:
+        _write_atomic(path, write)
+    finally:
+        if pool is not None:
+            blocks.close()  # an error: cancel the blocks not started, wait for the running ones
     return clipped
+
+
+def _in_order(pool, function, items, window):
+    """``map(function, items)`` computed on ``pool``, at most ``window`` items ahead of the one
+    taken; results in the items' order. Stopped early (an error), the tasks not started are
+    cancelled and the running ones waited for, so nothing outlives the file being written."""
+    items = iter(items)
+    pending = []
+    try:
+        for item in items:
+            pending.append(pool.submit(function, item))
+            if len(pending) >= window:
+                yield pending.pop(0).result()
+        while pending:
+            yield pending.pop(0).result()
+    finally:
+        for future in pending:
+            future.cancel()
+        for future in pending:
+            if not future.cancelled():
+                future.exception()  # wait; its error (if any) is not the one being raised
 
 
 def _exr_predict(raw):
@@ -118,9 +182,15 @@ def png16_counts(values, scale=None):
     return counts, float(scale)
 
 
-def _write_png_rgb(path, rgb, depth, band_rows=256):
-    """An RGB PNG of bit depth 8 (uint8) or 16 (uint16, stored big-endian), one zlib stream
-    compressed a band of rows at a time (memory beyond ``rgb`` stays a band's worth)."""
+def _write_png_rgb(path, rgb, depth):
+    _write_atomic(path, encode_png(rgb, depth))
+
+
+def encode_png(rgb, depth=8, band_rows=256):
+    """The bytes of an RGB PNG of bit depth 8 (uint8) or 16 (uint16, stored big-endian), one
+    zlib stream compressed a band of rows at a time (memory beyond ``rgb`` stays a band's
+    worth). ``rgb``: (H, W, 3), bottom row first; an array, or anything with ``shape`` whose
+    row slices ``rgb[a:b]`` are arrays (rows made on demand, e.g. on a pool)."""
     height, width, _ = rgb.shape
 
     def chunk(kind, payload):
@@ -135,9 +205,8 @@ def _write_png_rgb(path, rgb, depth, band_rows=256):
         parts.append(compressor.compress(rows.tobytes()))
     parts.append(compressor.flush())
     ihdr = struct.pack(">IIBBBBB", width, height, depth, 2, 0, 0, 0)
-    data = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", b"".join(parts))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", b"".join(parts))
             + chunk(b"IEND", b""))
-    _write_atomic(path, data)
 
 
 def _process_umask():
@@ -169,6 +238,11 @@ def _write_atomic(path, data):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def write_bytes_atomic(path, data):
+    """Write ``data`` (bytes, e.g. from ``encode_png``) atomically (temporary name, then rename)."""
+    _write_atomic(path, bytes(data))
 
 
 def write_text_atomic(path, text):
