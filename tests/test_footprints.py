@@ -400,3 +400,38 @@ def test_gpu_twin_matches_cpu_on_hand_built_and_tilted_receivers(gpu_splat):
         scale = float(cpu.irradiance.max())
         np.testing.assert_allclose(gpu.irradiance, cpu.irradiance, rtol=1e-4, atol=2e-5 * scale)
         assert gpu.flux == pytest.approx(cpu.flux, rel=2e-6)
+
+
+@pytest.mark.parametrize("receiver", ["atlas", "tilted"])
+def test_deposit_lanes_give_the_one_thread_image_to_rounding(monkeypatch, receiver):
+    """Pair chunks deposited on two lanes (``DEPOSIT_THREADS``; chunk i on lane i mod 2, each its
+    own accumulator, summed at the end): the one-thread image to 1e-12 of its peak (the same terms
+    regrouped), the same flux to 1e-12 and the same stats but the threads; DEPOSIT_THREADS = 1 or a
+    pair budget below two chunks a lane: one lane."""
+    from addon.core.receivers import footprints
+
+    beams = field_beams(FOCUS_FIELD, (-1.0, 1.0, -1.0, 1.0), 60, sun(FOCUS_TO_LIGHT))
+    if receiver == "atlas":  # 32 triangles: binned candidates
+        geometry = _atlas_floor(6.0, 4, -0.5, np.random.default_rng(1))
+    else:  # split sub-beams on a plane tilted 30°, smooth-shaded (the linear accumulator)
+        tilt = np.radians(30.0)
+        u_axis, v_axis = np.array([np.cos(tilt), 0.0, -np.sin(tilt)]), np.array([0.0, 1.0, 0.0])
+        corners = [np.array([0.0, 0.0, -1.2]) + 4.0 * (a * u_axis + b * v_axis)
+                   for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        uv, pos, nrm = quad_receiver(corners, [[0, 0], [1, 0], [1, 1], [0, 1]],
+                                     [np.sin(tilt), 0.0, np.cos(tilt)])
+        geometry = uv, pos, nrm + np.array([0.02, 0.0, 0.0]) * np.array([[[1], [0], [-1]], [[1], [-1], [0]]])
+    monkeypatch.setattr(footprints, "DEPOSIT_CHUNK", 700)
+    results = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(footprints, "DEPOSIT_THREADS", threads)
+        results[threads] = integrate_texels(beams, *geometry, 96, 96)
+    one, two = results[1], results[2]
+    assert one.stats.pop("threads") == 1 and two.stats.pop("threads") == 2
+    assert one.stats == two.stats and one.stats["pairs"] > 8 * 700
+    peak = float(one.irradiance.max())
+    assert peak > 0.0 and np.max(np.abs(two.irradiance - one.irradiance)) <= 1e-12 * peak
+    assert two.flux == pytest.approx(one.flux, rel=1e-12)
+    assert footprints.deposit_threads(2 * 2 * 700 - 1) == 1 and footprints.deposit_threads(4 * 700) == 2
+    monkeypatch.setattr(footprints, "DEPOSIT_THREADS", 1)
+    assert footprints.deposit_threads() == 1

@@ -48,6 +48,9 @@ and, on tilted planes, the variation of z across it. Energy stays exact: the flu
 Σ Φ·(kept fraction)·f. bias = ``shadows.reach_bias`` of the receiver's corners.
 """
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -74,6 +77,13 @@ MEMORY_BUDGET = 200_000 * PAIR_BYTES  # bytes of pairs in flight (≈ 410 MB): 2
 FLAT_NORMALS = 1e-6  # corner normals differing by no more than this (rounding of a flat face) are flat-shaded
 HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
 DEPOSIT_CHUNK = 16_384  # pairs deposited together at most: their temporaries stay in the cache (measured)
+# Threads depositing a receiver's pairs: os.cpu_count() capped here; 1 = one accumulator on the
+# caller's thread. With n > 1 the pair chunks go in turn to n lanes (chunk i to lane i mod n, each
+# lane one thread and its own accumulator, in order), summed at the end: the same terms regrouped,
+# the same image for any machine with the same n (tests/test_footprints.py bounds the difference).
+DEPOSIT_THREADS = 2
+_lanes = []
+_lanes_lock = threading.Lock()
 FEW_TRIANGLES = 8  # receivers of at most this many usable triangles pair every beam with each (no binning)
 BOX_CHUNK = 16_384  # beams per pass of the few-triangle candidate test (measured)
 _BETA = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # (b₁, b₂) of the beam's corners
@@ -132,19 +142,75 @@ def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=N
     shadow = None
     if blocked_below is not None:
         shadow = (np.asarray(blocked_below, dtype=np.float64).reshape(len(beams), 3), reach_bias(positions))
+    lanes = deposit_threads(pair_budget)
     if len(beams) and len(planes):
-        for band in receiver_bands(planes.positions, max(1, pair_budget // 4)):
-            stats["bands"] += 1
-            for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band], min(pair_budget, DEPOSIT_CHUNK)):
-                tri_idx = band[tri_idx]
+        chunks = ((band[tri_idx], beam_idx)
+                  for band in _counted(receiver_bands(planes.positions, max(1, pair_budget // 4)), stats)
+                  for beam_idx, tri_idx in candidate_pairs(beams, planes.positions[band],
+                                                           min(pair_budget, DEPOSIT_CHUNK)))
+        if lanes == 1:
+            for tri_idx, beam_idx in chunks:
                 done = deposit_pairs(beams, planes, beam_idx, tri_idx, flux, shadow, weights, tolerance,
                                      pair_budget, stats)
                 stats["pairs"] += len(beam_idx)
                 stats["sub_pairs"] += done
+        else:
+            def deposit(lane, beam_idx, tri_idx):
+                return deposit_pairs(beams, planes, beam_idx, tri_idx, lane[0], shadow, weights, tolerance,
+                                     pair_budget, lane[1])
+
+            accumulators = [flux] + [type(flux)(width, height) for _ in range(lanes - 1)]
+            lane_state = [(acc, {}) for acc in accumulators]
+            pending = []
+            try:
+                for index, (tri_idx, beam_idx) in enumerate(chunks):
+                    lane = index % lanes
+                    pending.append(_deposit_lanes(lanes)[lane].submit(deposit, lane_state[lane], beam_idx, tri_idx))
+                    stats["pairs"] += len(beam_idx)
+                    while len(pending) >= 2 * lanes:  # at most two chunks a lane in flight (the budget)
+                        stats["sub_pairs"] += pending.pop(0).result()
+                while pending:
+                    stats["sub_pairs"] += pending.pop(0).result()
+            finally:
+                for future in pending:  # an error: let no lane go on adding to an accumulator
+                    future.cancel()
+                for future in pending:
+                    if not future.cancelled():
+                        future.exception()
+            for acc, lane_stats in lane_state:
+                if acc is not flux:
+                    flux.absorb(acc)
+                stats["peak_pairs"] = max(stats["peak_pairs"], lane_stats.get("peak_pairs", 0))
+                stats["split_pairs"] += lane_stats.get("split_pairs", 0)
+    stats["threads"] = lanes
     stats["peak_bytes"] = stats["peak_pairs"] * PAIR_BYTES
     result = texel_means(planes, flux.result(), width, height, stats["pairs"])
     result.stats = stats
     return result
+
+
+def deposit_threads(pair_budget=None):
+    """Lanes depositing a receiver's pairs: os.cpu_count() capped at ``DEPOSIT_THREADS``; 1 where
+    the pairs in flight (two ``DEPOSIT_CHUNK`` chunks a lane) would exceed ``pair_budget``."""
+    lanes = max(1, min(os.cpu_count() or 1, DEPOSIT_THREADS))
+    if pair_budget is not None and lanes > 1 and 2 * lanes * DEPOSIT_CHUNK > pair_budget:
+        return 1
+    return lanes
+
+
+def _deposit_lanes(count):
+    """``count`` single-thread executors, made once for the process: a lane's chunks run in the
+    order given, one at a time, on its own accumulator."""
+    with _lanes_lock:
+        while len(_lanes) < count:
+            _lanes.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"caustic-deposit-{len(_lanes)}"))
+        return _lanes[:count]
+
+
+def _counted(bands, stats):
+    for band in bands:
+        stats["bands"] += 1
+        yield band
 
 
 def receiver_bands(triangles, size):

@@ -152,6 +152,12 @@ class CoverageAccumulator:
         """Add ``values`` to the texels with flat indices ``index`` (j·W + i)."""
         self.direct += np.bincount(index, weights=values, minlength=len(self.direct))
 
+    def absorb(self, other):
+        """Add what ``other`` (the same kind and grid) accumulated: the sums of two halves of
+        the polygons, regrouped (rounding of one addition per cell)."""
+        self.acc += other.acc
+        self.direct += other.direct
+
     def result(self):
         rows = self.acc.reshape(self.height, self.stride)
         return np.cumsum(rows, axis=1)[:, : self.width].ravel() + self.direct
@@ -336,6 +342,11 @@ class LinearCoverageAccumulator(CoverageAccumulator):
         super().__init__(width, height, budget)
         self.acc_x = np.zeros(self.height * self.stride)  # carried Δy·gx, times the texel's x centre
         self.linear = False
+
+    def absorb(self, other):
+        super().absorb(other)
+        self.acc_x += other.acc_x
+        self.linear |= other.linear
 
     def add_linear(self, polygons, density, w0, gx, gy):
         polygons = np.asarray(polygons, dtype=np.float64)
