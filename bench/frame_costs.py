@@ -13,8 +13,10 @@ in its own process (``--worker``), the two taking turns ``--repeats`` times; eac
 this tree also its ``FrameState.timing`` per stage), the texel integration and the writing; the
 table holds the best run of each tree (their medians over frames), read as ratios.
 ``--baseline``: a tree (a ``git archive`` of an older commit) to compare with; without it, this
-tree alone. With a baseline the two trees' images of every frame are compared (rel-L1 and the
-largest texel difference over the peak): a faster path must give the same image to rounding.
+tree alone. ``--baseline-threads N``: the baseline's thread caps set to N (``--baseline .
+--baseline-threads 1``: this tree's threads against its own one-thread code). With a baseline
+the two trees' images of every frame are compared (rel-L1 and the largest texel difference over
+the peak): a faster path must give the same image to rounding.
 
 The machine's limit (``--splat``, on by default where Blender's gpu module draws): in this tree's
 process, after its frames, the water's triangles (79 202 at 200²) projected straight down onto the
@@ -37,9 +39,14 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def worker(root, frames, grid, resolution, splat=True):
+def worker(root, frames, grid, resolution, splat=True, threads=None):
     sys.path[:0] = [root, os.path.join(root, "tests"), os.path.join(root, "bench")]
     from accuracy_scenes import SCENES, scene_data
+
+    if threads is not None:  # the tree's thread caps (where it has them): the writing and the deposit
+        from addon.core.io import image_io
+        from addon.core.receivers import footprints
+        image_io.MAX_THREADS = footprints.DEPOSIT_THREADS = threads
 
     from addon.blender.settings import BakeSettings
     from addon.commands.bake import bake_frame
@@ -120,9 +127,10 @@ def splat_limit(water, resolution, repeats=7):
     return best
 
 
-def run_tree(root, args, splat=False):
+def run_tree(root, args, splat=False, threads=None):
     command = [sys.executable, os.path.abspath(__file__), "--worker", root, "--frames", str(args.frames),
                "--grid", str(args.grid), "--resolution", str(args.resolution)] + (["--splat"] if splat else [])
+    command += [] if threads is None else ["--threads", str(threads)]
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -135,11 +143,15 @@ def main(argv):
     parser.add_argument("--grid", type=int, default=200)
     parser.add_argument("--resolution", type=int, default=512)
     parser.add_argument("--no-splat", action="store_true", help="skip the machine's limit (the GPU splat)")
+    parser.add_argument("--baseline-threads", type=int, default=None,
+                        help="the baseline's thread caps (image_io.MAX_THREADS, footprints.DEPOSIT_THREADS): "
+                             "with --baseline . and 1, this tree's threads against its one-thread code")
     parser.add_argument("--worker", default=None)
+    parser.add_argument("--threads", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--splat", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        worker(args.worker, args.frames, args.grid, args.resolution, args.splat)
+        worker(args.worker, args.frames, args.grid, args.resolution, args.splat, args.threads)
         return
     trees = {"this tree": REPO}
     if args.baseline:
@@ -147,7 +159,8 @@ def main(argv):
     best, splats, images = {}, [], {}
     for _ in range(args.repeats):
         for name, root in trees.items():  # taking turns
-            result = run_tree(root, args, splat=name == "this tree" and not args.no_splat)
+            result = run_tree(root, args, splat=name == "this tree" and not args.no_splat,
+                              threads=args.baseline_threads if name == "baseline" else None)
             if result.get("splat") is not None:
                 splats.append(result["splat"])
             images[name] = np.load(result["images"])
