@@ -78,9 +78,10 @@ FLAT_NORMALS = 1e-6  # corner normals differing by no more than this (rounding o
 HORIZONTAL = 1e-9  # planes with 1 − |n_z| below this are horizontal: footprints exact, never split
 DEPOSIT_CHUNK = 16_384  # pairs deposited together at most: their temporaries stay in the cache (measured)
 # Threads depositing a receiver's pairs: os.cpu_count() capped here; 1 = one accumulator on the
-# caller's thread. With n > 1 the pair chunks go in turn to n lanes (chunk i to lane i mod n, each
-# lane one thread and its own accumulator, in order), summed at the end: the same terms regrouped,
-# the same image for any machine with the same n (tests/test_footprints.py bounds the difference).
+# caller's thread. With n > 1 the pair chunks go in turn to n lanes (chunk i to lane i mod n; lane 0
+# the caller's thread, the others one thread each; each lane its own accumulator, its chunks in
+# order), summed at the end: the same terms regrouped, the same image on any machine with the same
+# n (tests/test_footprints.py bounds the difference from one thread).
 DEPOSIT_THREADS = 2
 _lanes = []
 _lanes_lock = threading.Lock()
@@ -161,13 +162,16 @@ def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=N
 
             accumulators = [flux] + [type(flux)(width, height) for _ in range(lanes - 1)]
             lane_state = [(acc, {}) for acc in accumulators]
-            pending = []
+            pending, threads = [], _deposit_lanes(lanes - 1)  # lane 0 is this thread
             try:
                 for index, (tri_idx, beam_idx) in enumerate(chunks):
                     lane = index % lanes
-                    pending.append(_deposit_lanes(lanes)[lane].submit(deposit, lane_state[lane], beam_idx, tri_idx))
                     stats["pairs"] += len(beam_idx)
-                    while len(pending) >= 2 * lanes:  # at most two chunks a lane in flight (the budget)
+                    if lane == 0:
+                        stats["sub_pairs"] += deposit(lane_state[0], beam_idx, tri_idx)
+                        continue
+                    pending.append(threads[lane - 1].submit(deposit, lane_state[lane], beam_idx, tri_idx))
+                    while len(pending) > 2 * (lanes - 1):  # in flight: two chunks a lane at most (the budget)
                         stats["sub_pairs"] += pending.pop(0).result()
                 while pending:
                     stats["sub_pairs"] += pending.pop(0).result()
@@ -199,8 +203,8 @@ def deposit_threads(pair_budget=None):
 
 
 def _deposit_lanes(count):
-    """``count`` single-thread executors, made once for the process: a lane's chunks run in the
-    order given, one at a time, on its own accumulator."""
+    """``count`` single-thread executors (the lanes after the caller's own), made once for the
+    process: a lane's chunks run in the order given, one at a time, on its own accumulator."""
     with _lanes_lock:
         while len(_lanes) < count:
             _lanes.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"caustic-deposit-{len(_lanes)}"))
