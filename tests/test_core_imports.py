@@ -9,7 +9,8 @@ from pathlib import Path
 
 CORE = Path(__file__).resolve().parent.parent / "addon" / "core"
 ALLOWED = {"numpy", "dataclasses", "functools", "math", "os", "struct", "tempfile", "time", "zlib",
-           "collections", "contextlib", "itertools", "typing", "warnings", "hashlib", "json", "re"}
+           "collections", "contextlib", "itertools", "typing", "warnings", "hashlib", "json", "re",
+           "threading", "concurrent"}
 BLENDER = ("bpy", "gpu", "mathutils", "bmesh", "bl_math")
 
 

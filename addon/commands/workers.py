@@ -20,6 +20,7 @@ import numpy as np
 from ..blender.settings_schema import to_argv
 from ..core.errors import CausticInputError
 from ..core.frame_spec import frame_spec
+from ..core.threads import THREADS_VARIABLE, worker_threads
 from . import bake_records
 from .bake_report import BakeInterrupted, write_report
 
@@ -78,9 +79,10 @@ def bake_in_workers(job, progress=None):
         except OSError:
             pass
     processes = []
+    environment = dict(os.environ, **{THREADS_VARIABLE: str(worker_threads(len(shares)))})
     for k, share in enumerate(shares):
         process = subprocess.Popen([exe, *worker_arguments(settings, blend, share)], stdout=subprocess.PIPE,
-                                   stderr=subprocess.STDOUT, text=True, bufsize=1)
+                                   stderr=subprocess.STDOUT, text=True, bufsize=1, env=environment)
         threading.Thread(target=_relay, args=(process, f"worker {k + 1}", log), daemon=True).start()
         processes.append(process)
     interrupted = False

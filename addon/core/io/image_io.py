@@ -14,6 +14,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..threads import thread_budget
+
 _EXR_MAGIC = 20000630
 _EXR_HALF = 1
 _EXR_FLOAT = 2
@@ -37,8 +39,8 @@ _pool_lock = threading.Lock()
 
 
 def thread_count():
-    """Threads the writing uses: os.cpu_count() capped at ``MAX_THREADS`` (at least 1)."""
-    return max(1, min(os.cpu_count() or 1, MAX_THREADS))
+    """Threads the writing uses: the thread budget (``core.threads``) capped at ``MAX_THREADS``."""
+    return thread_budget(MAX_THREADS)
 
 
 def worker_pool():

@@ -48,7 +48,6 @@ and, on tilted planes, the variation of z across it. Energy stays exact: the flu
 Σ Φ·(kept fraction)·f. bias = ``shadows.reach_bias`` of the receiver's corners.
 """
 
-import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -57,6 +56,7 @@ import numpy as np
 
 from ..occlusion.shadows import reach_bias
 from ..ranges import chunks_by_weight, expand_boxes, expand_ranges
+from ..threads import thread_budget
 from .polygon_coverage import (
     CoverageAccumulator,
     LinearCoverageAccumulator,
@@ -194,9 +194,10 @@ def integrate_texels(beams, uv, positions, normals, width, height, pair_budget=N
 
 
 def deposit_threads(pair_budget=None):
-    """Lanes depositing a receiver's pairs: os.cpu_count() capped at ``DEPOSIT_THREADS``; 1 where
-    the pairs in flight (two ``DEPOSIT_CHUNK`` chunks a lane) would exceed ``pair_budget``."""
-    lanes = max(1, min(os.cpu_count() or 1, DEPOSIT_THREADS))
+    """Lanes depositing a receiver's pairs: the thread budget (``core.threads``) capped at
+    ``DEPOSIT_THREADS``; 1 where the pairs in flight (two ``DEPOSIT_CHUNK`` chunks a lane) would
+    exceed ``pair_budget``."""
+    lanes = thread_budget(DEPOSIT_THREADS)
     if pair_budget is not None and lanes > 1 and 2 * lanes * DEPOSIT_CHUNK > pair_budget:
         return 1
     return lanes
