@@ -59,6 +59,15 @@ def test_flat_water_floor_and_the_water_edge():
     assert image[under, 1].max() < 0.02 * flat_irradiance()
     assert image[beyond_y, 1].mean() == pytest.approx(S * math.cos(THETA), rel=0.03)
     assert image[beyond_x, 0].max() < 0.02 * flat_irradiance()
+    # the y edge falls on a pixel boundary (y = 0 between rows 15 and 16): the row just beside the
+    # water is lit directly and the row just under it is not, at the exact row (LuxCore's light
+    # tracer splats one row off, which report_luxcore undoes: a shift of one row left a 50% error
+    # on waves whose caustics vary along y)
+    inner = slice(12, 20)  # columns well inside the refracted patch
+    assert image[15, inner, 1].mean() == pytest.approx(S * math.cos(THETA), rel=0.05)
+    # (only the sun's penumbra, depth·tan 0.265° = 4.6 mm of the row's 62.5 mm, half lit on average)
+    assert image[16, inner, 1].mean() < 0.04 * S * math.cos(THETA)
+    assert image[16, inner, 0].mean() == pytest.approx(flat_irradiance(), rel=0.05)
 
 
 def test_light_tracer_error_falls_with_its_samples():

@@ -71,8 +71,11 @@ def floor_irradiance(vertices, triangles, normals, to_light, strength, ior, floo
                      [tuple(t) for t in np.asarray(triangles, dtype=np.int64).tolist()],
                      [tuple(n) for n in np.asarray(normals, dtype=np.float64).tolist()], None, None, None)
     cx, cy = (float(c) for c in centre)
-    # LuxCore's light tracer leaves the film's last row empty: render one more pixel all round (the
-    # floor and the view grown to match) and keep the inner resolution² pixels.
+    # LuxCore's light tracer (2.11.2) splats every path one film row low: film row j shows the floor
+    # of row j + 1, and its last row stays empty. Render one more pixel all round (the floor and the
+    # view grown to match) and keep film rows 0 … resolution − 1 (= floor rows 1 … resolution) and
+    # the inner columns. Left uncorrected this one-row shift was the 50% plateau on waves whose
+    # caustics vary along y (tests/test_report_luxcore.py pins the row at the water's edge).
     film = int(resolution) + 2
     half = float(half) * film / int(resolution)
     corners = [(cx - half, cy - half, floor_z), (cx + half, cy - half, floor_z),
@@ -136,7 +139,7 @@ batch.halttime = 0
         session.GetFilm().GetOutputFloat(pyluxcore.FilmOutputType.RGB, radiance)
     finally:
         session.Stop()
-    return math.pi * radiance[1:-1, 1:-1].astype(np.float64), seconds  # LuxCore's row 0: the lowest y
+    return math.pi * radiance[:-2, 1:-1].astype(np.float64), seconds  # row 0: the lowest y
 
 
 def error_curve(reference, samples_list, **scene):
