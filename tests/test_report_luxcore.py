@@ -83,3 +83,78 @@ def test_light_tracer_error_falls_with_its_samples():
     assert all(seconds > 0.0 for _, seconds, _ in curve)
     assert errors[0] > errors[1] > errors[2] and errors[2] < errors[0] / 2.5
     assert errors[2] < 0.15
+
+
+def plate_mesh(x0, x1, y0, y1, z):
+    """A horizontal rectangle's (vertices, triangles)."""
+    vertices = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=np.float64)
+    return vertices, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def quad(name, corner, along_u, along_v, inward):
+    """A rectangle receiver (two triangles, UVs 0–1: u along ``along_u``, v along ``along_v``)
+    wound so that its geometric normal is ``inward``."""
+    from addon.core.scene_data import ReceiverMesh
+
+    c, eu, ev = (np.asarray(a, dtype=np.float64) for a in (corner, along_u, along_v))
+    points = np.array([c, c + eu, c + eu + ev, c + ev])
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    faces = [[0, 1, 2], [0, 2, 3]] if np.dot(np.cross(eu, ev), inward) > 0 else [[0, 2, 1], [0, 3, 2]]
+    return ReceiverMesh(name, uv[faces], points[faces], np.tile(np.asarray(inward, dtype=np.float64), (2, 3, 1)))
+
+
+def test_planar_receivers_of_a_flat_pool_in_their_uv_layout():
+    """A 4×4 m pool 1.5 m deep under flat water (walls 0.3 m above it), a sun 30° from vertical
+    shining along +x, the light tracer filmed onto each receiver and binned into its UV layout:
+    the floor (u = x) is S·cos θᵢ·T where the refracted light reaches it and dark in the west
+    wall's shadow (x < −2 + 0.3·tan θᵢ + 1.5·tan θₜ), edge texels included (pixel edges on texel
+    edges); the east wall (u = y, v = up, texels 2.2× as wide as tall) gets S·cos θᵢ·T·tan θₜ
+    under the water except in a plate's shadow, whose place fixes u's and v's orientation, and
+    nothing above the water (not filmed); the north wall, parallel to the light, gets none. A
+    receiver that is not planar is refused with a reason."""
+    from addon.core.light.lights import SUN, Light
+    from addon.core.scene_data import OccluderMesh, ReceiverMesh
+
+    rng = np.random.default_rng(0)
+    grid = water_patch(-2.0, 2.0, -2.0, 2.0, n=9)
+    top, depth, half = 0.3, 1.5, 2.0
+    floor = quad("Floor", [-half, -half, -depth], [2 * half, 0, 0], [0, 2 * half, 0], [0, 0, 1])
+    east = quad("WallEast", [half, -half, -depth], [0, 2 * half, 0], [0, 0, depth + top], [-1, 0, 0])
+    west = quad("WallWest", [-half, -half, -depth], [0, 2 * half, 0], [0, 0, depth + top], [1, 0, 0])
+    north = quad("WallNorth", [-half, half, -depth], [2 * half, 0, 0], [0, 0, depth + top], [0, -1, 0])
+    south = quad("WallSouth", [-half, -half, -depth], [2 * half, 0, 0], [0, 0, depth + top], [0, 1, 0])
+    receivers = [floor, east, west, north, south]
+    light = Light(SUN, np.ones(3), S, direction=np.array([math.sin(THETA), 0.0, -math.cos(THETA)]))
+    water = (grid["vertices"], grid["triangles"], grid["normals"])
+    size = 16
+    theta_t = math.asin(math.sin(THETA) / IOR)
+    centres = (np.arange(size) + 0.5) / size
+    u, v = np.meshgrid(centres, centres)  # u along columns, v along rows
+    floor_image, seconds = report_luxcore.receiver_irradiance(water, receivers, [], light, IOR, 0, size,
+                                                              samples=64)
+    assert seconds > 0.0
+    x = -half + 2 * half * u
+    shadow_edge = -half + top * math.tan(THETA) + depth * math.tan(theta_t)
+    e = floor_image.mean(axis=2)
+    assert e[x > shadow_edge + 0.3].mean() == pytest.approx(flat_irradiance(), rel=0.03)
+    assert e[x < shadow_edge - 0.3].max() < 0.03 * flat_irradiance()
+    # a black plate under the water beside the east wall (x 1.8…2, y < 0, 0.5 m down) shades the
+    # wall's u < ½ (y < 0) from 0.5 m down to 0.5 + 0.2 / tan θₜ m down
+    plate = OccluderMesh("Plate", *plate_mesh(1.8, 2.0, -2.0, 0.0, -0.5))
+    east_image, _ = report_luxcore.receiver_irradiance(water, receivers, [plate], light, IOR, 1, size, samples=64)
+    z = -depth + (depth + top) * v
+    e = east_image.mean(axis=2)
+    lit_wall = flat_irradiance() * math.tan(theta_t)
+    low = -0.5 - 0.2 / math.tan(theta_t)
+    shaded = (u < 0.5 - 1 / size) & (z < -0.5 - 0.1) & (z > low + 0.1)
+    lit = ((u > 0.5 + 1 / size) | (z < low - 0.1)) & (z < -0.1)
+    assert shaded.sum() >= 8 and lit.sum() >= 40
+    assert e[lit].mean() == pytest.approx(lit_wall, rel=0.03)
+    assert e[shaded].max() < 0.03 * lit_wall
+    assert e[z > 0.0].max() == 0.0  # above the water: not filmed
+    north_image, _ = report_luxcore.receiver_irradiance(water, receivers, [], light, IOR, 3, size, samples=16)
+    assert north_image.max() < 0.02 * flat_irradiance()
+    corners = rng.normal(size=(20, 3, 3))
+    lumpy = ReceiverMesh("Lumpy", rng.random((20, 3, 2)), corners - 5.0, np.tile([0.0, 0.0, 1.0], (20, 3, 1)))
+    with pytest.raises(ValueError, match="not planar"):
+        report_luxcore.planar_layout(lumpy, size, 0.0)

@@ -45,7 +45,7 @@ from ..core.reference.error_metrics import WIDE, compare
 from ..core.reference.loglog_plot import draw_loglog
 from ..core.reference.photon_mesh import MeshPhotonTracer, converge
 
-SHARES = {"reference": 0.45, "sweep": 0.3, "cycles": 0.25}
+SHARES = {"reference": 0.4, "sweep": 0.25, "luxcore": 0.2, "cycles": 0.15}  # LuxCore's goes to Cycles without it
 RESOLVED = 2.0  # a point's error within this factor of the reference's noise is at the noise floor
 PREVIEW_ERROR = 0.10  # preview: the fastest setting within this rel-L1 through the wide filter
 FINAL_SLACK = 1.10  # final: the fastest setting within this factor of the least error at the texels
@@ -135,6 +135,7 @@ class Report:
     points: list = field(default_factory=list)
     skipped: list = field(default_factory=list)
     cycles: dict = field(default_factory=dict)
+    luxcore: dict = field(default_factory=dict)
     recommended: dict = field(default_factory=dict)
     ratios: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
@@ -192,6 +193,8 @@ def report(context, settings, log=print):
             0.0, SHARES["reference"] * settings.budget - reference.seconds)
         _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, backend == "gpu", clock,
                sweep_until, log)
+        _luxcore(result, data, settings, reference, masks, clock, clock.spent() + SHARES["luxcore"] * settings.budget,
+                 log)
         _cycles(result, scene, roles, scene_setup.ior, settings, reference, masks, clock, log)
     _conclude(result, reference)
     result.seconds = round(clock.spent(), 3)
@@ -228,6 +231,7 @@ def _reference(data, settings, masks, clock, log):
     reference.noise["texel"]["rmse"] *= colour
     reference.noise["wide"]["rmse"] *= colour
     reference.tracer = tracer
+    reference.masks = masks
     return reference
 
 
@@ -237,6 +241,8 @@ def reference_summary(reference, data, settings):
             "noise": reference.noise, "target": reference.target, "reached": reference.reached,
             "normals": reference.tracer.normals_method, "surface": reference.tracer.surface,
             "balance": reference.balance,
+            "flux_on_texels": {r.name: float(np.sum(np.where(m, image, 0.0) * a)) for r, image, a, m in
+                               zip(data.receivers, reference.irradiance, reference.areas, reference.masks)},
             "resolution": settings.resolution, "peak_texel": float(max((r.max(initial=0.0)
                                                                         for r in reference.irradiance), default=0.0))}
 
@@ -295,6 +301,76 @@ def _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, 
         log(f"extension {point.curve}, {point.label}: {seconds:.3f} s/frame, rel-L1 "
             f"{measured['errors']['all']['texel']['rel_l1']:.4f} (texels), "
             f"{measured['errors']['all']['wide']['rel_l1']:.4f} ({WIDE}× filter)")
+
+
+LUX_FIRST_SECONDS = 1.0  # LuxCore's first halt time per receiver; each next point doubles it
+
+
+def _luxcore(result, data, settings, reference, masks, clock, until, log):
+    """LuxCore's light tracer (``report_luxcore``) where ``pyluxcore`` is importable: every planar
+    receiver filmed at halt times 1, 2, 4, … s each (one thread), until ``until``; its points are
+    measured on the texels of the receivers it films (``result.luxcore['receivers']``)."""
+    from ..core.light.lights import SUN
+    from . import report_luxcore
+
+    if not report_luxcore.available():
+        result.luxcore = {"ran": False, "reason": "pyluxcore is not importable (optional; ./dev setup installs it)"}
+        return
+    if data.light.kind != SUN:
+        result.luxcore = {"ran": False, "reason": f"LuxCore is given a sun only; the light is a {data.light.kind}"}
+        return
+    z_water = float(data.water.vertices[:, 2].min())
+    filmed, left_out = [], {}
+    for k, receiver in enumerate(data.receivers):
+        try:
+            report_luxcore.planar_layout(receiver, settings.resolution, z_water)
+        except ValueError as error:
+            left_out[receiver.name] = str(error)
+            continue
+        if masks[k].any():
+            filmed.append(k)
+    record = {"ran": bool(filmed), "receivers": [data.receivers[k].name for k in filmed], "left_out": left_out,
+              "threads": 1, "halt_seconds": []}
+    result.luxcore = record
+    if not filmed:
+        record["reason"] = "no planar receiver under the water"
+        return
+    normals, _ = water_normals(data.water, settings.normals)
+    water = (data.water.vertices, data.water.triangles, normals)
+    lux_masks = [m if k in filmed else np.zeros_like(m) for k, m in enumerate(masks)]
+    names = [r.name for r in data.receivers]
+    halt, last = LUX_FIRST_SECONDS, None
+    while True:
+        if last is not None and clock.spent() + 2.0 * last > until:
+            record["stopped"] = f"budget: {halt:g} s a receiver expected to take {2.0 * last:.0f} s"
+            break
+        images, seconds = [], 0.0
+        for k in range(len(data.receivers)):
+            if k not in filmed:
+                images.append(np.zeros(settings.resolution ** 2))
+                continue
+            image, taken = report_luxcore.receiver_irradiance(water, data.receivers, data.occluders, data.light,
+                                                              data.ior, k, settings.resolution, seconds=halt)
+            images.append(image.reshape(-1, 3).mean(axis=1))
+            seconds += taken
+        label = f"{halt:g} s a receiver"
+        point = _measure(result, "luxcore", "LuxCore light tracer", label,
+                         {"halt_seconds": halt, "threads": 1, "receivers": record["receivers"]}, seconds, images,
+                         reference, lux_masks, names)
+        record["halt_seconds"].append(halt)
+        log(f"LuxCore light tracer, {label}: {seconds:.2f} s/frame, rel-L1 "
+            f"{point['errors']['all']['texel']['rel_l1']:.4f} on {len(filmed)} receivers")
+        last, halt = seconds, 2.0 * halt
+
+
+def subset_error(point, names, reference_weights, level="texel"):
+    """``point``'s rel-L1 over the receivers ``names`` only (area-weighted, as the whole's):
+    Σ rel_k·W_k / Σ W_k with W_k the reference's flux on receiver k's compared texels."""
+    lit = [n for n in names if reference_weights.get(n, 0.0) > 0.0]
+    total = sum(reference_weights[n] for n in lit)
+    if total <= 0.0:
+        return None
+    return sum(point["errors"]["receivers"][n][level]["rel_l1"] * reference_weights[n] for n in lit) / total
 
 
 def cycles_methods(choice, reasons):
@@ -375,6 +451,20 @@ def _conclude(result, reference):
         curve = [p for p in result.points if p["method"] == f"cycles-{method}"]
         if curve:
             result.ratios[f"cycles-{method}"] = equal_error_ratio(final, curve)
+    luxcore = [p for p in result.points if p["method"] == "luxcore"]
+    if luxcore:
+        names = result.luxcore["receivers"]
+        default = extension[0]  # the sweep's first point: the extension's defaults (exact, refine 1, CPU)
+        error = subset_error(default, names, result.reference["flux_on_texels"])
+    if luxcore and error is not None:
+        pseudo = {"seconds": default["seconds"], "errors": {"all": {"texel": {"rel_l1": error}}}}
+        ratio = equal_error_ratio(pseudo, luxcore)
+        ratio.update({"setting": f"{default['curve']}, {default['label']}", "receivers": names})
+        if ratio["bound"]:
+            ratio.update(extrapolate(luxcore, error))
+            if ratio.get("extrapolated_seconds"):
+                ratio["extrapolated_ratio"] = ratio["extrapolated_seconds"] / default["seconds"]
+        result.ratios["luxcore"] = ratio
     lightsheet = time_at_error(extension, LIGHTSHEET["rel_l1"])
     result.ratios["lightsheet"] = {**LIGHTSHEET, "extension_seconds": lightsheet,
                                    "ratio": None if lightsheet is None else LIGHTSHEET["seconds"] / lightsheet}
@@ -406,6 +496,22 @@ def equal_error_ratio(point, curve, level="texel"):
         other = float(math.exp(math.log(times[k - 1]) + f * (math.log(times[k]) - math.log(times[k - 1]))))
     return {"error": error, "extension_seconds": seconds, "other_seconds": other, "other_best_error": best,
             "ratio": other / seconds, "bound": False}
+
+
+def extrapolate(curve, error, level="texel", last=3):
+    """Where ``curve`` never reaches ``error``: the seconds its own trend would need, from a
+    least-squares line through its last ``last`` points in log error against log seconds
+    (``slope``; noise-limited light tracing falls as seconds^−½). Nothing when the curve does not
+    fall (slope ≥ −0.05)."""
+    ordered = sorted(curve, key=lambda p: p["seconds"])[-last:]
+    if len(ordered) < 2:
+        return {}
+    x = np.log([p["seconds"] for p in ordered])
+    y = np.log([max(p["errors"]["all"][level]["rel_l1"], 1e-12) for p in ordered])
+    slope, intercept = np.polyfit(x, y, 1)
+    if not slope < -0.05:
+        return {"slope": float(slope)}
+    return {"slope": float(slope), "extrapolated_seconds": float(math.exp((math.log(error) - intercept) / slope))}
 
 
 # ---------------------------------------------------------------------- outputs
@@ -482,10 +588,26 @@ def markdown_text(result):
         lines.append(f"- {name}: " + (f"baked at {', '.join(map(str, info['samples']))} samples"
                                       + (f" ({info['stopped']})" if info.get("stopped") else "")
                                       if info.get("ran") else f"not run: {info['reason']}"))
+    lux = result.luxcore
+    if lux:
+        lines += ["", "## LuxCore"]
+        if lux.get("ran"):
+            lines.append(f"- LuxCoreRender's light tracer (LIGHTCPU, pyluxcore, {lux['threads']} thread) on the "
+                         f"exported scene, filmed onto {', '.join(lux['receivers'])} at "
+                         f"{', '.join(f'{h:g}' for h in lux['halt_seconds'])} s a receiver"
+                         + (f" ({lux['stopped']})" if lux.get("stopped") else "")
+                         + "; its errors are over those receivers' texels only (docs/report.md says how the scene "
+                           "is exported and where it differs from the extension's physics)")
+            for name, why in lux.get("left_out", {}).items():
+                lines.append(f"- left out: {name}: {why}")
+        else:
+            lines.append(f"- not run: {lux.get('reason', '')}")
     if result.ratios:
         lines += ["", "## Seconds per frame at equal error (recommended final setting)"]
         for key, r in result.ratios.items():
-            if key == "lightsheet":
+            if key == "luxcore":
+                lines.append(_luxcore_ratio_line(r))
+            elif key == "lightsheet":
                 lines.append(f"- {r['note']}: " + (f"the extension reaches {r['rel_l1']:.1%} in "
                                                   f"{r['extension_seconds']:.3f} s: {r['ratio']:.0f}× less time"
                                                   if r["ratio"] else f"the extension does not reach {r['rel_l1']:.1%} "
@@ -501,6 +623,20 @@ def markdown_text(result):
             lines += ["", f"## {title}"] + [f"- {item}" for item in items]
     lines += ["", f"![error against run time]({result.plot or 'error_vs_time.png'})", ""]
     return "\n".join(lines)
+
+
+def _luxcore_ratio_line(r):
+    head = (f"- luxcore: at the extension's default ({r['setting']}: {r['extension_seconds']:.3f} s, rel-L1 "
+            f"{r['error']:.2%} on {', '.join(r['receivers'])}) ")
+    if not r["bound"]:
+        return head + (f"LuxCore needs {r['other_seconds']:.1f} s: **{r['ratio']:.0f}×** (interpolated log–log between "
+                       "the two halt times on its own curve that bracket that error)")
+    text = head + (f"LuxCore got no lower than {r['other_best_error']:.2%} in {r['other_seconds']:.1f} s: "
+                   f"**≥ {r['ratio']:.0f}×**")
+    if r.get("extrapolated_seconds"):
+        text += (f"; its own trend (error ∝ seconds^{r['slope']:.2f} through its last points) reaches it in "
+                 f"~{r['extrapolated_seconds']:.0f} s: ~{r['extrapolated_ratio']:.0f}× (extrapolated)")
+    return text
 
 
 def plot_series(result):
