@@ -233,6 +233,23 @@ def test_report_command_on_the_demo_pool_within_its_budget(pool, tmp_path):
     assert balance["landed"] + balance["shadowed"] + balance["absorbed"] + balance["escaped"] + balance[
         "off_image"] == pytest.approx(balance["launched"], rel=1e-9)
     assert "Reference" in (out / "report.md").read_text()
+    # issue #22: the reference traces the reflected light too, which the pool's walls above the water
+    # get, and the extension's error over those texels as well stays small
+    assert data["reference"]["reflections"] and sum(data["reference"]["flux_above"].values()) > 0.0
+    default = data["points"][0]
+    assert default["curve"] == "exact, CPU" and default["label"] == "refine 1"
+    assert default["errors"]["all"]["texel"]["rel_l1"] < 0.2
+    # issue #24: LuxCore's light tracer beside it, where pyluxcore is installed (./dev setup)
+    from addon.commands import report_luxcore
+
+    if report_luxcore.available():
+        lux = data["luxcore"]
+        assert lux["ran"] and lux["receivers"] == ["PoolFloor", "WallNorth", "WallSouth", "WallEast", "WallWest"]
+        assert set(lux["left_out"]) == {"Sphere", "Box"}
+        curve = sorted((p for p in data["points"] if p["method"] == "luxcore"), key=lambda p: p["seconds"])
+        errors = [p["errors"]["all"]["texel"]["rel_l1"] for p in curve]
+        assert len(curve) >= 2 and errors[-1] < 0.85 * errors[0] and errors[-1] < 0.2, errors  # falls with time
+        assert data["ratios"]["luxcore"]["ratio"] > 0.0 and "## LuxCore" in (out / "report.md").read_text()
 
 
 @pytest.mark.blender

@@ -180,8 +180,10 @@ def report(context, settings, log=print):
         data = read_frame(context.evaluated_depsgraph_get(), scene_setup)
         read_seconds = time.perf_counter() - started
         result.warnings += [w for w in data.warnings if w not in result.warnings]
-        masks = receiver_masks(data, settings.resolution)
+        under = receiver_masks(data, settings.resolution)  # the peers': light that crossed the water
+        masks = receiver_masks(data, settings.resolution, above=settings.reflections)  # + the reflected
         reference = _reference(data, settings, masks, clock, log)
+        reference.under = under
         result.reference = reference_summary(reference, data, settings)
         log(f"reference: {reference.runs} runs, {reference.photons:.3g} photons in {reference.seconds:.1f} s; noise "
             f"rel-L1 {reference.noise['texel']['rel_l1']:.4f} at the texels, "
@@ -193,23 +195,28 @@ def report(context, settings, log=print):
             0.0, SHARES["reference"] * settings.budget - reference.seconds)
         _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, backend == "gpu", clock,
                sweep_until, log)
-        _luxcore(result, data, settings, reference, masks, clock, clock.spent() + SHARES["luxcore"] * settings.budget,
+        _luxcore(result, data, settings, reference, under, clock, clock.spent() + SHARES["luxcore"] * settings.budget,
                  log)
-        _cycles(result, scene, roles, scene_setup.ior, settings, reference, masks, clock, log)
+        _cycles(result, scene, roles, scene_setup.ior, settings, reference, under, clock, log)
     _conclude(result, reference)
     result.seconds = round(clock.spent(), 3)
     write_outputs(settings.out_dir, result)
     return result
 
 
-def receiver_masks(data, resolution):
-    """(H·W,) bool per receiver: texels whose centre lies on the receiver below the water's lowest point."""
+def receiver_masks(data, resolution, above=False):
+    """(H·W,) bool per receiver: texels whose centre lies on the receiver below the water's lowest
+    point, and with ``above`` also those above its highest point (where the reflected light lands;
+    the texels in between, at the waterline, hold both and are left out)."""
     z_water = float(data.water.vertices[:, 2].min())
+    z_top = float(data.water.vertices[:, 2].max())
     masks = []
     for receiver in data.receivers:
         samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
         mask = np.zeros(resolution * resolution, dtype=bool)
         mask[samples.texel[samples.positions[:, 2] < z_water]] = True
+        if above:
+            mask[samples.texel[samples.positions[:, 2] > z_top]] = True
         masks.append(mask)
     return masks
 
@@ -218,7 +225,8 @@ def _reference(data, settings, masks, clock, log):
     normals, method = water_normals(data.water, settings.normals)
     tracer = MeshPhotonTracer(data.water.vertices, data.water.triangles, normals, data.receivers,
                               data.occluders if settings.shadows else [], data.light, data.ior,
-                              settings.resolution, shadows=settings.shadows, surface=settings.reference_surface)
+                              settings.resolution, shadows=settings.shadows, surface=settings.reference_surface,
+                              reflections=settings.reflections)
     tracer.normals_method = method
     pilot = tracer.trace(MIN_PHOTONS, seed=10_000)
     rate = MIN_PHOTONS / max(pilot.seconds, 1e-6)
@@ -242,7 +250,11 @@ def reference_summary(reference, data, settings):
             "normals": reference.tracer.normals_method, "surface": reference.tracer.surface,
             "balance": reference.balance,
             "flux_on_texels": {r.name: float(np.sum(np.where(m, image, 0.0) * a)) for r, image, a, m in
-                               zip(data.receivers, reference.irradiance, reference.areas, reference.masks)},
+                               zip(data.receivers, reference.irradiance, reference.areas, reference.under)},
+            "reflections": reference.tracer.reflections,
+            "flux_above": {r.name: float(np.sum(np.where(m & ~u, image, 0.0) * a)) for r, image, a, m, u in
+                           zip(data.receivers, reference.irradiance, reference.areas, reference.masks,
+                               reference.under)},
             "resolution": settings.resolution, "peak_texel": float(max((r.max(initial=0.0)
                                                                         for r in reference.irradiance), default=0.0))}
 
@@ -258,6 +270,9 @@ def _measure(result, method, curve, label, config, seconds, images, reference, m
     total = sum(f[1] for f in flux)
     point = {"method": method, "curve": curve, "label": label, "config": config, "seconds": round(seconds, 4),
              "errors": metrics, "resolved": flags,
+             # on the texels the peers are measured on (under the water): the equal-error ratios use these
+             "errors_under": metrics if masks is reference.under or method != "extension" else
+             compare(images, reference.irradiance, reference.areas, size, size, reference.under, names),
              "flux_ratio": float(sum(f[0] for f in flux) / total) if total > 0 else None}
     result.points.append(point)
     return point
@@ -303,12 +318,12 @@ def _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, 
             f"{measured['errors']['all']['wide']['rel_l1']:.4f} ({WIDE}× filter)")
 
 
-LUX_FIRST_SECONDS = 1.0  # LuxCore's first halt time per receiver; each next point doubles it
+LUX_FIRST_SECONDS = (0.25, 1.0)  # LuxCore's first halt time per receiver, at least and at most; each next doubles
 
 
 def _luxcore(result, data, settings, reference, masks, clock, until, log):
     """LuxCore's light tracer (``report_luxcore``) where ``pyluxcore`` is importable: every planar
-    receiver filmed at halt times 1, 2, 4, … s each (one thread), until ``until``; its points are
+    receiver filmed at halt times h, 2h, 4h, … s each (one thread; h ≤ 1 s), until ``until``; its points are
     measured on the texels of the receivers it films (``result.luxcore['receivers']``)."""
     from ..core.light.lights import SUN
     from . import report_luxcore
@@ -339,7 +354,9 @@ def _luxcore(result, data, settings, reference, masks, clock, until, log):
     water = (data.water.vertices, data.water.triangles, normals)
     lux_masks = [m if k in filmed else np.zeros_like(m) for k, m in enumerate(masks)]
     names = [r.name for r in data.receivers]
-    halt, last = LUX_FIRST_SECONDS, None
+    # the first halt time lets three points (1 + 2 + 4 units a receiver) fit the share where it can
+    halt = float(np.clip((until - clock.spent()) / (7.0 * len(filmed)), *LUX_FIRST_SECONDS))
+    last = None
     while True:
         if last is not None and clock.spent() + 2.0 * last > until:
             record["stopped"] = f"budget: {halt:g} s a receiver expected to take {2.0 * last:.0f} s"
@@ -353,7 +370,7 @@ def _luxcore(result, data, settings, reference, masks, clock, until, log):
                                                               data.ior, k, settings.resolution, seconds=halt)
             images.append(image.reshape(-1, 3).mean(axis=1))
             seconds += taken
-        label = f"{halt:g} s a receiver"
+        label = f"{halt:.3g} s a receiver"
         point = _measure(result, "luxcore", "LuxCore light tracer", label,
                          {"halt_seconds": halt, "threads": 1, "receivers": record["receivers"]}, seconds, images,
                          reference, lux_masks, names)
@@ -363,14 +380,14 @@ def _luxcore(result, data, settings, reference, masks, clock, until, log):
         last, halt = seconds, 2.0 * halt
 
 
-def subset_error(point, names, reference_weights, level="texel"):
+def subset_error(point, names, reference_weights, level="texel", key="errors"):
     """``point``'s rel-L1 over the receivers ``names`` only (area-weighted, as the whole's):
     Σ rel_k·W_k / Σ W_k with W_k the reference's flux on receiver k's compared texels."""
     lit = [n for n in names if reference_weights.get(n, 0.0) > 0.0]
     total = sum(reference_weights[n] for n in lit)
     if total <= 0.0:
         return None
-    return sum(point["errors"]["receivers"][n][level]["rel_l1"] * reference_weights[n] for n in lit) / total
+    return sum(point[key]["receivers"][n][level]["rel_l1"] * reference_weights[n] for n in lit) / total
 
 
 def cycles_methods(choice, reasons):
@@ -450,12 +467,12 @@ def _conclude(result, reference):
     for method in ("mnee", "path"):
         curve = [p for p in result.points if p["method"] == f"cycles-{method}"]
         if curve:
-            result.ratios[f"cycles-{method}"] = equal_error_ratio(final, curve)
+            result.ratios[f"cycles-{method}"] = equal_error_ratio({**final, "errors": final["errors_under"]}, curve)
     luxcore = [p for p in result.points if p["method"] == "luxcore"]
     if luxcore:
         names = result.luxcore["receivers"]
         default = extension[0]  # the sweep's first point: the extension's defaults (exact, refine 1, CPU)
-        error = subset_error(default, names, result.reference["flux_on_texels"])
+        error = subset_error(default, names, result.reference["flux_on_texels"], key="errors_under")
     if luxcore and error is not None:
         pseudo = {"seconds": default["seconds"], "errors": {"all": {"texel": {"rel_l1": error}}}}
         ratio = equal_error_ratio(pseudo, luxcore)
@@ -489,7 +506,10 @@ def equal_error_ratio(point, curve, level="texel"):
         return {"error": error, "extension_seconds": seconds, "other_seconds": float(times[-1]),
                 "other_best_error": best, "ratio": float(times[-1]) / seconds, "bound": True}
     k = int(np.argmax(errors <= error))
-    if k == 0 or errors[k] == errors[k - 1]:
+    if k == 0:  # already at its first point: at most that long
+        return {"error": error, "extension_seconds": seconds, "other_seconds": float(times[0]),
+                "other_best_error": best, "ratio": float(times[0]) / seconds, "bound": False, "at_most": True}
+    if errors[k] == errors[k - 1]:
         other = float(times[k])
     else:
         f = (math.log(error) - math.log(errors[k - 1])) / (math.log(errors[k]) - math.log(errors[k - 1]))
@@ -562,7 +582,11 @@ def markdown_text(result):
              f"Errors within {RESOLVED:g}× of that are marked as at the noise floor. PSNR peak = the reference's "
              f"largest texel, {ref.get('peak_texel', 0):.3g} W/m².", "",
              f"Errors: all receivers together, area-weighted (the fraction of flux misplaced), at the texels and "
-             f"through the {WIDE}×{WIDE}-texel box filter, on texels below the water's lowest point; "
+             f"through the {WIDE}×{WIDE}-texel box filter, on texels below the water's lowest point"
+             + (" and, for the extension (transmitted + reflected light, as its bakes hold), above its highest "
+                "point (the reference traces the reflected photons too; the peers, which add direct light there, "
+                "and the equal-error ratios use the texels under the water only)"
+                if ref.get("reflections") else "") + "; "
              "*flux / reference*: the light the method puts on those texels over the reference's.", "",
              "| method | setting | s/frame | rel-L1 texels | RMSE texels (W/m²) | PSNR texels (dB) | rel-L1 "
              f"{WIDE}× | PSNR {WIDE}× (dB) | flux / reference |",
@@ -594,7 +618,7 @@ def markdown_text(result):
         if lux.get("ran"):
             lines.append(f"- LuxCoreRender's light tracer (LIGHTCPU, pyluxcore, {lux['threads']} thread) on the "
                          f"exported scene, filmed onto {', '.join(lux['receivers'])} at "
-                         f"{', '.join(f'{h:g}' for h in lux['halt_seconds'])} s a receiver"
+                         f"{', '.join(f'{h:.3g}' for h in lux['halt_seconds'])} s a receiver"
                          + (f" ({lux['stopped']})" if lux.get("stopped") else "")
                          + "; its errors are over those receivers' texels only (docs/report.md says how the scene "
                            "is exported and where it differs from the extension's physics)")
@@ -628,6 +652,9 @@ def markdown_text(result):
 def _luxcore_ratio_line(r):
     head = (f"- luxcore: at the extension's default ({r['setting']}: {r['extension_seconds']:.3f} s, rel-L1 "
             f"{r['error']:.2%} on {', '.join(r['receivers'])}) ")
+    if r.get("at_most"):
+        return head + (f"LuxCore is there at its first point already: at most {r['other_seconds']:.1f} s, "
+                       f"**≤ {r['ratio']:.1f}×**")
     if not r["bound"]:
         return head + (f"LuxCore needs {r['other_seconds']:.1f} s: **{r['ratio']:.0f}×** (interpolated log–log between "
                        "the two halt times on its own curve that bracket that error)")

@@ -44,10 +44,15 @@ def available():
     return True
 
 
+def _quiet(message):
+    """LuxCore's log lines: dropped."""
+
+
 def _initialised():
     pyluxcore = _import_pyluxcore()
     if not getattr(_initialised, "done", False):
-        pyluxcore.Init(lambda message: None)
+        pyluxcore.Init(_quiet)
+        pyluxcore.SetLogHandler(None)
         _initialised.done = True
     return pyluxcore
 
@@ -81,6 +86,7 @@ light.maxdepth = 8
 """)
     session = pyluxcore.RenderSession(pyluxcore.RenderConfig(config, scene))
     start = time.perf_counter()
+    pyluxcore.SetLogHandler(_quiet)
     session.Start()
     try:
         while not session.HasDone():
@@ -91,6 +97,9 @@ light.maxdepth = 8
         session.GetFilm().GetOutputFloat(pyluxcore.FilmOutputType.RGB, radiance)
     finally:
         session.Stop()
+        # no Python log handler left behind: LuxCore logs while the process exits, and a Python
+        # callback then crashes it (exit code −11 after a finished report, pyluxcore 2.11.2)
+        pyluxcore.SetLogHandler(None)
     return radiance.astype(np.float64), taken
 
 

@@ -32,6 +32,12 @@ Model (water space, m, W; one white light of unit colour, the colour scales the 
   the occluders (R..): on a receiver's front side (the side its shading normals face) the photon
   lands there; on a back side or an occluder it is absorbed; a ray that hits nothing escapes.
   Without ``shadows`` only receivers stop rays (each receiver still hides what lies behind it).
+* With ``reflections`` (the extension's option of that name) each photon's start also sends the
+  reflected part, E·R·max(0, l·Â) with R = 1 − T at the same interpolated normal n, along the
+  mirror direction r = −l + 2(l·n)n into the air (r.z ≤ 0: back into the water, left out, as the
+  beams leave it out); after the same shadow test it is stopped by the first receiver or occluder
+  it meets, like the refracted ray under the water: the light that lands on receivers above the
+  water (walls above the waterline, ceilings, hulls).
 * A landing photon is splatted into its receiver's UV space: barycentrics → UV → texel (i, j)
   = (⌊u·W⌋, ⌊v·H⌋), the bake's layout (texel (i, j) the square [i/W, (i+1)/W] × [j/H, (j+1)/H],
   row 0 is v = 0); irradiance = flux / patch area, the patch area being the surface behind
@@ -259,11 +265,12 @@ class MeshPhotonTracer:
     water_vertices (V, 3) m, water_triangles (T, 3), water_normals (V, 3) (the bake's),
     receivers: ``ReceiverMesh`` list, occluders: ``OccluderMesh`` list, light: ``Light``, ior,
     resolution: texels a side of every receiver image; shadows: occluders and receivers cast
-    shadows (the extension's ``shadows`` option); surface: ``flat`` or ``smooth`` (see the module).
+    shadows (the extension's ``shadows`` option); surface: ``flat`` or ``smooth`` (see the module);
+    reflections: photons also carry the reflected part (see the module) onto receivers above the water.
     """
 
     def __init__(self, water_vertices, water_triangles, water_normals, receivers, occluders, light, ior,
-                 resolution, shadows=True, surface="flat"):
+                 resolution, shadows=True, surface="flat", reflections=False):
         v = np.asarray(water_vertices, dtype=np.float64).reshape(-1, 3)
         tri = np.asarray(water_triangles, dtype=np.int64).reshape(-1, 3)
         n = np.asarray(water_normals, dtype=np.float64).reshape(-1, 3)
@@ -277,7 +284,7 @@ class MeshPhotonTracer:
         if surface not in SURFACES:
             raise ValueError(f"surface must be one of {SURFACES}, got {surface!r}")
         self.light, self.ior, self.resolution, self.shadows = light, float(ior), int(resolution), bool(shadows)
-        self.surface = surface
+        self.surface, self.reflections = surface, bool(reflections)
         self.receivers, self.occluders = list(receivers), list(occluders)
         self.corners, self.corner_normals = p, n[tri]
         self.area = np.linalg.norm(area_vec, axis=1)
@@ -362,13 +369,25 @@ class MeshPhotonTracer:
         to_light, irradiance = self.light.incident(x)
         d, cos_i, cos_t = refract(to_light, normal, self.ior)
         facing = np.maximum(0.0, np.einsum("ij,ij->i", to_light, area_vector))
-        f = np.where((to_light[:, 2] > 0.0) & (cos_i > 0.0),
-                     irradiance * fresnel_transmittance(cos_i, cos_t, self.ior) * facing, 0.0)
-        weight = share * np.divide(f, self.bound[t], out=np.zeros_like(f), where=self.bound[t] > 0.0)
+        incident = np.where((to_light[:, 2] > 0.0) & (cos_i > 0.0), irradiance * facing, 0.0)
+        transmitted = fresnel_transmittance(cos_i, cos_t, self.ior)
+        scale = share * np.divide(incident, self.bound[t], out=np.zeros_like(incident), where=self.bound[t] > 0.0)
+        weight = scale * transmitted
+        if self.reflections:  # the rest, R = 1 − T, mirrored about the same normal into the air
+            mirrored = scale * (1.0 - transmitted)
+            r = -to_light + (2.0 * cos_i)[:, None] * normal
+            run.launched += float(mirrored.sum())
+            up = (mirrored > 0.0) & (r[:, 2] > 0.0)
+            run.escaped += float(mirrored[~up].sum())  # back into the water: left out, as by the beams
+            self._land(x[up], r[up], mirrored[up], to_light[up], run)
         run.launched += float(weight.sum())
         keep = (weight > 0.0) & (d[:, 2] < 0.0)
         run.escaped += float(weight[~keep].sum())
-        x, d, weight, to_light = x[keep], d[keep], weight[keep], to_light[keep]
+        self._land(x[keep], d[keep], weight[keep], to_light[keep], run)
+
+    def _land(self, x, d, weight, to_light, run):
+        """Photons leaving the water's surface at ``x`` along ``d``: shadowed on the way from the
+        light, then stopped by the first receiver (front: splatted) or occluder they meet."""
         if self.casters is not None and len(x):
             if self.light.kind == SUN:
                 blocked = self.casters.any_hit(x, to_light, t_min=self.t_min)
