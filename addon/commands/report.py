@@ -387,7 +387,8 @@ def subset_error(point, names, reference_weights, level="texel", key="errors"):
     total = sum(reference_weights[n] for n in lit)
     if total <= 0.0:
         return None
-    return sum(point[key]["receivers"][n][level]["rel_l1"] * reference_weights[n] for n in lit) / total
+    errors = point.get(key, point["errors"])
+    return sum(errors["receivers"][n][level]["rel_l1"] * reference_weights[n] for n in lit) / total
 
 
 def cycles_methods(choice, reasons):
@@ -467,7 +468,8 @@ def _conclude(result, reference):
     for method in ("mnee", "path"):
         curve = [p for p in result.points if p["method"] == f"cycles-{method}"]
         if curve:
-            result.ratios[f"cycles-{method}"] = equal_error_ratio({**final, "errors": final["errors_under"]}, curve)
+            under = {**final, "errors": final.get("errors_under", final["errors"])}
+            result.ratios[f"cycles-{method}"] = equal_error_ratio(under, curve)
     luxcore = [p for p in result.points if p["method"] == "luxcore"]
     if luxcore:
         names = result.luxcore["receivers"]
