@@ -366,8 +366,12 @@ def _luxcore(result, data, settings, reference, masks, clock, until, log):
             if k not in filmed:
                 images.append(np.zeros(settings.resolution ** 2))
                 continue
-            image, taken = report_luxcore.receiver_irradiance(water, data.receivers, data.occluders, data.light,
-                                                              data.ior, k, settings.resolution, seconds=halt)
+            try:
+                image, taken = report_luxcore.receiver_irradiance(water, data.receivers, data.occluders, data.light,
+                                                                  data.ior, k, settings.resolution, seconds=halt)
+            except (ValueError, RuntimeError) as error:  # a receiver it cannot film, LuxCore's own errors
+                record["stopped"] = f"LuxCore failed on {data.receivers[k].name}: {error}"
+                return
             images.append(image.reshape(-1, 3).mean(axis=1))
             seconds += taken
         label = f"{halt:.3g} s a receiver"
@@ -701,7 +705,8 @@ def write_plot(path, result, use_matplotlib=True):
     for label, xs, ys, names in series:  # each curve in the order of its setting
         axes.loglog(xs, ys, marker="o", label=label)
         for x, y, name in zip(xs, ys, names):
-            short = (name.replace(" samples", "").replace(f"refine auto ({ADAPTIVE_REFINE_K})", "auto")
+            short = (name.replace(" samples", "").replace(" s a receiver", " s")
+                     .replace(f"refine auto ({ADAPTIVE_REFINE_K})", "auto")
                      .replace("refine ", "K"))
             axes.annotate(short, (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6, alpha=0.8)
     for label, y in floors:
