@@ -11,12 +11,18 @@
    one frame: reading the scene + the frame state + every receiver's texture, after one untimed
    warm-up per backend and integration (compiled shaders, first-call costs). The hierarchy is
    left out: it only changes the cost of camera renders, which the report does not time.
-3. **Cycles** (``report_cycles``): bakes of the same receivers at 1, 2, 4, … samples, with MNEE
+3. **LuxCore** (``report_luxcore``, where ``pyluxcore`` is importable): its light tracer on the
+   exported frame, each planar receiver filmed into its UV layout, at doubling halt times on one
+   thread; measured on the receivers it films, with the ratio at equal error against the
+   extension's default on the same texels.
+4. **Cycles** (``report_cycles``): bakes of the same receivers at 1, 2, 4, … samples, with MNEE
    shadow caustics where the scene allows and plain path tracing where only that can run.
 
 Every method is measured against the reference on the same texels (``masks``: texels whose centre
 lies on the receiver and below the water's lowest point, so light that never crossed the water,
-which the extension does not bake and Cycles does, is out of every sum) with
+which the extension does not bake and Cycles does, is out of every sum; with reflections on, the
+extension also above the water's highest point, where its bakes and the reference hold the
+reflected light, while the peers and the equal-error ratios keep to the texels under the water) with
 ``core.error_metrics`` at the bake's texels and through a 4× wider box filter. Output:
 report.csv, report.json, report.md and error_vs_time.png in ``out_dir``, each written under a
 temporary name and renamed. Shares of the budget: ``SHARES``; the run may pass ``budget`` by the
@@ -123,6 +129,7 @@ class Report:
     """What the report found (report.json): ``points`` one entry per measured setting (method,
     curve, label, settings, seconds per frame, errors), ``reference`` (its noise, photons,
     runs, seconds), ``recommended`` (preview and final), ``cycles`` (per method: ran or why not),
+    ``luxcore`` (ran or why not, the receivers it filmed and left out, its halt times),
     ``ratios`` (seconds per frame at equal error), ``notes``, ``warnings``."""
 
     scene: str

@@ -373,30 +373,34 @@ class MeshPhotonTracer:
         transmitted = fresnel_transmittance(cos_i, cos_t, self.ior)
         scale = share * np.divide(incident, self.bound[t], out=np.zeros_like(incident), where=self.bound[t] > 0.0)
         weight = scale * transmitted
-        if self.reflections:  # the rest, R = 1 − T, mirrored about the same normal into the air
-            mirrored = scale * (1.0 - transmitted)
-            r = -to_light + (2.0 * cos_i)[:, None] * normal
-            run.launched += float(mirrored.sum())
-            up = (mirrored > 0.0) & (r[:, 2] > 0.0)
-            run.escaped += float(mirrored[~up].sum())  # back into the water: left out, as by the beams
-            self._land(x[up], r[up], mirrored[up], to_light[up], run)
-        run.launched += float(weight.sum())
-        keep = (weight > 0.0) & (d[:, 2] < 0.0)
-        run.escaped += float(weight[~keep].sum())
-        self._land(x[keep], d[keep], weight[keep], to_light[keep], run)
-
-    def _land(self, x, d, weight, to_light, run):
-        """Photons leaving the water's surface at ``x`` along ``d``: shadowed on the way from the
-        light, then stopped by the first receiver (front: splatted) or occluder they meet."""
-        if self.casters is not None and len(x):
+        mirrored = scale * (1.0 - transmitted) if self.reflections else np.zeros_like(weight)
+        run.launched += float(weight.sum() + mirrored.sum())
+        send = (weight > 0.0) | (mirrored > 0.0)
+        run.escaped += float(weight[~send].sum() + mirrored[~send].sum())
+        x, d, weight, mirrored, to_light, normal, cos_i = (
+            a[send] for a in (x, d, weight, mirrored, to_light, normal, cos_i))
+        if self.casters is not None and len(x):  # one shadow test for both parts
             if self.light.kind == SUN:
                 blocked = self.casters.any_hit(x, to_light, t_min=self.t_min)
             else:
                 towards = np.asarray(self.light.position, dtype=np.float64) - x
                 reach = np.maximum(np.linalg.norm(towards, axis=1), 1e-300)
                 blocked = self.casters.any_hit(x, towards, 1.0, t_min=self.t_min / reach)
-            run.shadowed += float(weight[blocked].sum())
-            x, d, weight = x[~blocked], d[~blocked], weight[~blocked]
+            run.shadowed += float(weight[blocked].sum() + mirrored[blocked].sum())
+            x, d, weight, mirrored, to_light, normal, cos_i = (
+                a[~blocked] for a in (x, d, weight, mirrored, to_light, normal, cos_i))
+        if self.reflections:  # the rest, R = 1 − T, mirrored about the same normal into the air
+            r = -to_light + (2.0 * cos_i)[:, None] * normal
+            up = (mirrored > 0.0) & (r[:, 2] > 0.0)
+            run.escaped += float(mirrored[~up].sum())  # back into the water: left out, as by the beams
+            self._land(x[up], r[up], mirrored[up], run)
+        down = (weight > 0.0) & (d[:, 2] < 0.0)
+        run.escaped += float(weight[~down].sum())
+        self._land(x[down], d[down], weight[down], run)
+
+    def _land(self, x, d, weight, run):
+        """Lit photons leaving the water's surface at ``x`` along ``d``: stopped by the first
+        receiver (front: splatted) or occluder they meet."""
         if not len(x):
             return
         _, hit, hit_bary = self.underwater.first_hit(x, d, t_min=self.t_min)
