@@ -167,8 +167,9 @@ def floor_irradiance(vertices, triangles, normals, to_light, strength, ior, floo
     scene = _new_scene(vertices, triangles, normals)
     cx, cy = (float(c) for c in centre)
     # LuxCore's light tracer (2.11.2) splats every path one film row low: film row j shows the floor
-    # of row j + 1, and its last row stays empty. Render one more pixel all round (the floor and the
-    # view grown to match) and keep film rows 0 … resolution − 1 (= floor rows 1 … resolution) and
+    # of row j + 1, and its last row stays empty (looking down, whatever the up vector; looking
+    # sideways, with up = −z, but not with up = +z: planar_layout keeps to the measured cases).
+    # Render one more pixel all round (the floor and the view grown to match) and keep film rows 0 … resolution − 1 (= floor rows 1 … resolution) and
     # the inner columns. Left uncorrected this one-row shift was the 50% plateau on waves whose
     # caustics vary along y (tests/test_report_luxcore.py pins the row at the water's edge).
     film = int(resolution) + 2
@@ -229,6 +230,8 @@ def planar_layout(receiver, resolution, z_water):
     if abs(float(up @ along_u)) > PLANAR_TOLERANCE * float(np.linalg.norm(up) * np.linalg.norm(along_u)):
         raise ValueError("its UV axes are not at right angles on it (a pixel grid cannot follow its texels)")
     up /= np.linalg.norm(up)
+    if up[2] > 1e-6:  # LuxCore's one-row shift is measured for cameras whose up has no +z part
+        up = -up  # (a wall filmed with up = +z showed none): film such receivers upside down
     right = np.cross(-normal, up)  # LuxCore's image x: view direction × up
     samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
     under = samples.positions[:, 2] < z_water
