@@ -170,8 +170,9 @@ def floor_irradiance(vertices, triangles, normals, to_light, strength, ior, floo
     # of row j + 1, and its last row stays empty (looking down, whatever the up vector; looking
     # sideways, with up = −z, but not with up = +z: planar_layout keeps to the measured cases).
     # Render one more pixel all round (the floor and the view grown to match) and keep film rows
-    # 0 … resolution − 1 (= floor rows 1 … resolution) and the inner columns. Left uncorrected this one-row shift was the 50% plateau on waves whose
-    # caustics vary along y (tests/test_report_luxcore.py pins the row at the water's edge).
+    # 0 … resolution − 1 (= floor rows 1 … resolution) and the inner columns. Left uncorrected, this
+    # one-row shift was the 50% plateau on waves whose caustics vary along y
+    # (tests/test_report_luxcore.py pins the row at the water's edge).
     film = int(resolution) + 2
     half = float(half) * film / int(resolution)
     floor_z = float(floor_z)
