@@ -167,8 +167,8 @@ def floor_irradiance(vertices, triangles, normals, to_light, strength, ior, floo
     scene = _new_scene(vertices, triangles, normals)
     cx, cy = (float(c) for c in centre)
     # LuxCore's light tracer (2.11.2) splats every path one film row low: film row j shows the floor
-    # of row j + 1, and its last row stays empty (looking down, whatever the up vector; looking
-    # sideways, with up = −z, but not with up = +z: planar_layout keeps to the measured cases).
+    # of row j + 1, and its last row stays empty (measured looking down, whatever the up vector,
+    # and looking sideways with up = −z: planar_layout keeps to those cases).
     # Render one more pixel all round (the floor and the view grown to match) and keep film rows
     # 0 … resolution − 1 (= floor rows 1 … resolution) and the inner columns. Left uncorrected, this
     # one-row shift was the 50% plateau on waves whose caustics vary along y
@@ -231,8 +231,8 @@ def planar_layout(receiver, resolution, z_water):
     if abs(float(up @ along_u)) > PLANAR_TOLERANCE * float(np.linalg.norm(up) * np.linalg.norm(along_u)):
         raise ValueError("its UV axes are not at right angles on it (a pixel grid cannot follow its texels)")
     up /= np.linalg.norm(up)
-    if up[2] > 1e-6:  # LuxCore's one-row shift is measured for cameras whose up has no +z part
-        up = -up  # (a wall filmed with up = +z showed none): film such receivers upside down
+    if up[2] > 1e-6:  # walls filmed with up = −z: the raw film's one-row shift was measured there
+        up = -up  # (and looking down); up = +z gave the same texels within noise, its film unmeasured
     right = np.cross(-normal, up)  # LuxCore's image x: view direction × up
     samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
     under = samples.positions[:, 2] < z_water
