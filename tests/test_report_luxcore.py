@@ -73,13 +73,14 @@ def test_flat_water_floor_and_the_water_edge():
 def test_light_tracer_error_falls_with_its_samples():
     """The curve the report draws for LuxCore: rel-L1 against the closed form under flat water
     falls with the light tracer's samples per pixel (noise ∝ 1/√N: 16× the samples, 4× less error;
-    at least 2.5× asked, as LuxCore stops a little past the samples asked, at its own pace), and
+    at least 2.5× asked, as LuxCore stops a little past the samples asked, at its own pace: from
+    256 samples on, where that overshoot no longer matters on one thread), and
     every point carries its run time."""
     scene = water_patch(-3.0, 3.0, -3.0, 3.0)
     reference = np.full((32, 32, 3), flat_irradiance())
-    curve = report_luxcore.error_curve(reference, [64, 256, 1024], **scene)
+    curve = report_luxcore.error_curve(reference, [256, 1024, 4096], **scene)
     errors = [error for _, _, error in curve]
-    assert [samples for samples, _, _ in curve] == [64, 256, 1024]
+    assert [samples for samples, _, _ in curve] == [256, 1024, 4096]
     assert all(seconds > 0.0 for _, seconds, _ in curve)
     assert errors[0] > errors[1] > errors[2] and errors[2] < errors[0] / 2.5
     assert errors[2] < 0.15
