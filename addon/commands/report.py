@@ -11,12 +11,18 @@
    one frame: reading the scene + the frame state + every receiver's texture, after one untimed
    warm-up per backend and integration (compiled shaders, first-call costs). The hierarchy is
    left out: it only changes the cost of camera renders, which the report does not time.
-3. **Cycles** (``report_cycles``): bakes of the same receivers at 1, 2, 4, … samples, with MNEE
+3. **LuxCore** (``report_luxcore``, where ``pyluxcore`` is importable): its light tracer on the
+   exported frame, each planar receiver filmed into its UV layout, at doubling halt times on one
+   thread; measured on the receivers it films, with the ratio at equal error against the
+   extension's default on the same texels.
+4. **Cycles** (``report_cycles``): bakes of the same receivers at 1, 2, 4, … samples, with MNEE
    shadow caustics where the scene allows and plain path tracing where only that can run.
 
 Every method is measured against the reference on the same texels (``masks``: texels whose centre
 lies on the receiver and below the water's lowest point, so light that never crossed the water,
-which the extension does not bake and Cycles does, is out of every sum) with
+which the extension does not bake and Cycles does, is out of every sum; with reflections on, the
+extension also above the water's highest point, where its bakes and the reference hold the
+reflected light, while the peers and the equal-error ratios keep to the texels under the water) with
 ``core.error_metrics`` at the bake's texels and through a 4× wider box filter. Output:
 report.csv, report.json, report.md and error_vs_time.png in ``out_dir``, each written under a
 temporary name and renamed. Shares of the budget: ``SHARES``; the run may pass ``budget`` by the
@@ -45,7 +51,7 @@ from ..core.reference.error_metrics import WIDE, compare
 from ..core.reference.loglog_plot import draw_loglog
 from ..core.reference.photon_mesh import MeshPhotonTracer, converge
 
-SHARES = {"reference": 0.45, "sweep": 0.3, "cycles": 0.25}
+SHARES = {"reference": 0.4, "sweep": 0.25, "luxcore": 0.2, "cycles": 0.15}  # LuxCore's goes to Cycles without it
 RESOLVED = 2.0  # a point's error within this factor of the reference's noise is at the noise floor
 PREVIEW_ERROR = 0.10  # preview: the fastest setting within this rel-L1 through the wide filter
 FINAL_SLACK = 1.10  # final: the fastest setting within this factor of the least error at the texels
@@ -123,6 +129,7 @@ class Report:
     """What the report found (report.json): ``points`` one entry per measured setting (method,
     curve, label, settings, seconds per frame, errors), ``reference`` (its noise, photons,
     runs, seconds), ``recommended`` (preview and final), ``cycles`` (per method: ran or why not),
+    ``luxcore`` (ran or why not, the receivers it filmed and left out, its halt times),
     ``ratios`` (seconds per frame at equal error), ``notes``, ``warnings``."""
 
     scene: str
@@ -135,6 +142,7 @@ class Report:
     points: list = field(default_factory=list)
     skipped: list = field(default_factory=list)
     cycles: dict = field(default_factory=dict)
+    luxcore: dict = field(default_factory=dict)
     recommended: dict = field(default_factory=dict)
     ratios: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
@@ -179,8 +187,10 @@ def report(context, settings, log=print):
         data = read_frame(context.evaluated_depsgraph_get(), scene_setup)
         read_seconds = time.perf_counter() - started
         result.warnings += [w for w in data.warnings if w not in result.warnings]
-        masks = receiver_masks(data, settings.resolution)
+        under = receiver_masks(data, settings.resolution)  # the peers': light that crossed the water
+        masks = receiver_masks(data, settings.resolution, above=settings.reflections)  # + the reflected
         reference = _reference(data, settings, masks, clock, log)
+        reference.under = under
         result.reference = reference_summary(reference, data, settings)
         log(f"reference: {reference.runs} runs, {reference.photons:.3g} photons in {reference.seconds:.1f} s; noise "
             f"rel-L1 {reference.noise['texel']['rel_l1']:.4f} at the texels, "
@@ -192,21 +202,28 @@ def report(context, settings, log=print):
             0.0, SHARES["reference"] * settings.budget - reference.seconds)
         _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, backend == "gpu", clock,
                sweep_until, log)
-        _cycles(result, scene, roles, scene_setup.ior, settings, reference, masks, clock, log)
+        _luxcore(result, data, settings, reference, under, clock, clock.spent() + SHARES["luxcore"] * settings.budget,
+                 log)
+        _cycles(result, scene, roles, scene_setup.ior, settings, reference, under, clock, log)
     _conclude(result, reference)
     result.seconds = round(clock.spent(), 3)
     write_outputs(settings.out_dir, result)
     return result
 
 
-def receiver_masks(data, resolution):
-    """(H·W,) bool per receiver: texels whose centre lies on the receiver below the water's lowest point."""
+def receiver_masks(data, resolution, above=False):
+    """(H·W,) bool per receiver: texels whose centre lies on the receiver below the water's lowest
+    point, and with ``above`` also those above its highest point (where the reflected light lands;
+    the texels in between, at the waterline, hold both and are left out)."""
     z_water = float(data.water.vertices[:, 2].min())
+    z_top = float(data.water.vertices[:, 2].max())
     masks = []
     for receiver in data.receivers:
         samples = rasterize_uv(receiver.uv, receiver.positions, receiver.normals, resolution, resolution)
         mask = np.zeros(resolution * resolution, dtype=bool)
         mask[samples.texel[samples.positions[:, 2] < z_water]] = True
+        if above:
+            mask[samples.texel[samples.positions[:, 2] > z_top]] = True
         masks.append(mask)
     return masks
 
@@ -215,7 +232,8 @@ def _reference(data, settings, masks, clock, log):
     normals, method = water_normals(data.water, settings.normals)
     tracer = MeshPhotonTracer(data.water.vertices, data.water.triangles, normals, data.receivers,
                               data.occluders if settings.shadows else [], data.light, data.ior,
-                              settings.resolution, shadows=settings.shadows, surface=settings.reference_surface)
+                              settings.resolution, shadows=settings.shadows, surface=settings.reference_surface,
+                              reflections=settings.reflections)
     tracer.normals_method = method
     pilot = tracer.trace(MIN_PHOTONS, seed=10_000)
     rate = MIN_PHOTONS / max(pilot.seconds, 1e-6)
@@ -228,6 +246,7 @@ def _reference(data, settings, masks, clock, log):
     reference.noise["texel"]["rmse"] *= colour
     reference.noise["wide"]["rmse"] *= colour
     reference.tracer = tracer
+    reference.masks = masks
     return reference
 
 
@@ -237,6 +256,12 @@ def reference_summary(reference, data, settings):
             "noise": reference.noise, "target": reference.target, "reached": reference.reached,
             "normals": reference.tracer.normals_method, "surface": reference.tracer.surface,
             "balance": reference.balance,
+            "flux_on_texels": {r.name: float(np.sum(np.where(m, image, 0.0) * a)) for r, image, a, m in
+                               zip(data.receivers, reference.irradiance, reference.areas, reference.under)},
+            "reflections": reference.tracer.reflections,
+            "flux_above": {r.name: float(np.sum(np.where(m & ~u, image, 0.0) * a)) for r, image, a, m, u in
+                           zip(data.receivers, reference.irradiance, reference.areas, reference.masks,
+                               reference.under)},
             "resolution": settings.resolution, "peak_texel": float(max((r.max(initial=0.0)
                                                                         for r in reference.irradiance), default=0.0))}
 
@@ -252,6 +277,9 @@ def _measure(result, method, curve, label, config, seconds, images, reference, m
     total = sum(f[1] for f in flux)
     point = {"method": method, "curve": curve, "label": label, "config": config, "seconds": round(seconds, 4),
              "errors": metrics, "resolved": flags,
+             # on the texels the peers are measured on (under the water): the equal-error ratios use these
+             "errors_under": metrics if masks is reference.under or method != "extension" else
+             compare(images, reference.irradiance, reference.areas, size, size, reference.under, names),
              "flux_ratio": float(sum(f[0] for f in flux) / total) if total > 0 else None}
     result.points.append(point)
     return point
@@ -295,6 +323,83 @@ def _sweep(result, data, scene_setup, settings, reference, masks, read_seconds, 
         log(f"extension {point.curve}, {point.label}: {seconds:.3f} s/frame, rel-L1 "
             f"{measured['errors']['all']['texel']['rel_l1']:.4f} (texels), "
             f"{measured['errors']['all']['wide']['rel_l1']:.4f} ({WIDE}× filter)")
+
+
+LUX_FIRST_SECONDS = (0.25, 1.0)  # LuxCore's first halt time per receiver, at least and at most; each next doubles
+
+
+def _luxcore(result, data, settings, reference, masks, clock, until, log):
+    """LuxCore's light tracer (``report_luxcore``) where ``pyluxcore`` is importable: every planar
+    receiver filmed at halt times h, 2h, 4h, … s each (one thread; h ≤ 1 s), until ``until``; its points are
+    measured on the texels of the receivers it films (``result.luxcore['receivers']``)."""
+    from ..core.light.lights import SUN
+    from . import report_luxcore
+
+    if not report_luxcore.available():
+        result.luxcore = {"ran": False, "reason": "pyluxcore is not importable (optional; ./dev setup installs it)"}
+        return
+    if data.light.kind != SUN:
+        result.luxcore = {"ran": False, "reason": f"LuxCore is given a sun only; the light is a {data.light.kind}"}
+        return
+    z_water = float(data.water.vertices[:, 2].min())
+    filmed, left_out = [], {}
+    for k, receiver in enumerate(data.receivers):
+        try:
+            report_luxcore.planar_layout(receiver, settings.resolution, z_water)
+        except ValueError as error:
+            left_out[receiver.name] = str(error)
+            continue
+        if masks[k].any():
+            filmed.append(k)
+    record = {"ran": bool(filmed), "receivers": [data.receivers[k].name for k in filmed], "left_out": left_out,
+              "threads": 1, "halt_seconds": []}
+    result.luxcore = record
+    if not filmed:
+        record["reason"] = "no planar receiver under the water"
+        return
+    normals, _ = water_normals(data.water, settings.normals)
+    water = (data.water.vertices, data.water.triangles, normals)
+    lux_masks = [m if k in filmed else np.zeros_like(m) for k, m in enumerate(masks)]
+    names = [r.name for r in data.receivers]
+    # the first halt time lets three points (1 + 2 + 4 units a receiver) fit the share where it can
+    halt = float(np.clip((until - clock.spent()) / (7.0 * len(filmed)), *LUX_FIRST_SECONDS))
+    last = None
+    while True:
+        if last is not None and clock.spent() + 2.0 * last > until:
+            record["stopped"] = f"budget: {halt:g} s a receiver expected to take {2.0 * last:.0f} s"
+            break
+        images, seconds = [], 0.0
+        for k in range(len(data.receivers)):
+            if k not in filmed:
+                images.append(np.zeros(settings.resolution ** 2))
+                continue
+            try:
+                image, taken = report_luxcore.receiver_irradiance(water, data.receivers, data.occluders, data.light,
+                                                                  data.ior, k, settings.resolution, seconds=halt)
+            except (ValueError, RuntimeError) as error:  # a receiver it cannot film, LuxCore's own errors
+                record["stopped"] = f"LuxCore failed on {data.receivers[k].name}: {error}"
+                return
+            images.append(image.reshape(-1, 3).mean(axis=1))
+            seconds += taken
+        label = f"{halt:.3g} s a receiver"
+        point = _measure(result, "luxcore", "LuxCore light tracer", label,
+                         {"halt_seconds": halt, "threads": 1, "receivers": record["receivers"]}, seconds, images,
+                         reference, lux_masks, names)
+        record["halt_seconds"].append(halt)
+        log(f"LuxCore light tracer, {label}: {seconds:.2f} s/frame, rel-L1 "
+            f"{point['errors']['all']['texel']['rel_l1']:.4f} on {len(filmed)} receivers")
+        last, halt = seconds, 2.0 * halt
+
+
+def subset_error(point, names, reference_weights, level="texel", key="errors"):
+    """``point``'s rel-L1 over the receivers ``names`` only (area-weighted, as the whole's):
+    Σ rel_k·W_k / Σ W_k with W_k the reference's flux on receiver k's compared texels."""
+    lit = [n for n in names if reference_weights.get(n, 0.0) > 0.0]
+    total = sum(reference_weights[n] for n in lit)
+    if total <= 0.0:
+        return None
+    errors = point.get(key, point["errors"])
+    return sum(errors["receivers"][n][level]["rel_l1"] * reference_weights[n] for n in lit) / total
 
 
 def cycles_methods(choice, reasons):
@@ -374,7 +479,22 @@ def _conclude(result, reference):
     for method in ("mnee", "path"):
         curve = [p for p in result.points if p["method"] == f"cycles-{method}"]
         if curve:
-            result.ratios[f"cycles-{method}"] = equal_error_ratio(final, curve)
+            under = {**final, "errors": final.get("errors_under", final["errors"])}
+            result.ratios[f"cycles-{method}"] = equal_error_ratio(under, curve)
+    luxcore = [p for p in result.points if p["method"] == "luxcore"]
+    if luxcore:
+        names = result.luxcore["receivers"]
+        default = extension[0]  # the sweep's first point: the extension's defaults (exact, refine 1, CPU)
+        error = subset_error(default, names, result.reference["flux_on_texels"], key="errors_under")
+    if luxcore and error is not None:
+        pseudo = {"seconds": default["seconds"], "errors": {"all": {"texel": {"rel_l1": error}}}}
+        ratio = equal_error_ratio(pseudo, luxcore)
+        ratio.update({"setting": f"{default['curve']}, {default['label']}", "receivers": names})
+        if ratio["bound"]:
+            ratio.update(extrapolate(luxcore, error))
+            if ratio.get("extrapolated_seconds"):
+                ratio["extrapolated_ratio"] = ratio["extrapolated_seconds"] / default["seconds"]
+        result.ratios["luxcore"] = ratio
     lightsheet = time_at_error(extension, LIGHTSHEET["rel_l1"])
     result.ratios["lightsheet"] = {**LIGHTSHEET, "extension_seconds": lightsheet,
                                    "ratio": None if lightsheet is None else LIGHTSHEET["seconds"] / lightsheet}
@@ -399,13 +519,32 @@ def equal_error_ratio(point, curve, level="texel"):
         return {"error": error, "extension_seconds": seconds, "other_seconds": float(times[-1]),
                 "other_best_error": best, "ratio": float(times[-1]) / seconds, "bound": True}
     k = int(np.argmax(errors <= error))
-    if k == 0 or errors[k] == errors[k - 1]:
+    if k == 0:  # already at its first point: at most that long
+        return {"error": error, "extension_seconds": seconds, "other_seconds": float(times[0]),
+                "other_best_error": best, "ratio": float(times[0]) / seconds, "bound": False, "at_most": True}
+    if errors[k] == errors[k - 1]:
         other = float(times[k])
     else:
         f = (math.log(error) - math.log(errors[k - 1])) / (math.log(errors[k]) - math.log(errors[k - 1]))
         other = float(math.exp(math.log(times[k - 1]) + f * (math.log(times[k]) - math.log(times[k - 1]))))
     return {"error": error, "extension_seconds": seconds, "other_seconds": other, "other_best_error": best,
             "ratio": other / seconds, "bound": False}
+
+
+def extrapolate(curve, error, level="texel", last=3):
+    """Where ``curve`` never reaches ``error``: the seconds its own trend would need, from a
+    least-squares line through its last ``last`` points in log error against log seconds
+    (``slope``; noise-limited light tracing falls as seconds^−½). Nothing when the curve does not
+    fall (slope ≥ −0.05)."""
+    ordered = sorted(curve, key=lambda p: p["seconds"])[-last:]
+    if len(ordered) < 2:
+        return {}
+    x = np.log([p["seconds"] for p in ordered])
+    y = np.log([max(p["errors"]["all"][level]["rel_l1"], 1e-12) for p in ordered])
+    slope, intercept = np.polyfit(x, y, 1)
+    if not slope < -0.05:
+        return {"slope": float(slope)}
+    return {"slope": float(slope), "extrapolated_seconds": float(math.exp((math.log(error) - intercept) / slope))}
 
 
 # ---------------------------------------------------------------------- outputs
@@ -456,7 +595,11 @@ def markdown_text(result):
              f"Errors within {RESOLVED:g}× of that are marked as at the noise floor. PSNR peak = the reference's "
              f"largest texel, {ref.get('peak_texel', 0):.3g} W/m².", "",
              f"Errors: all receivers together, area-weighted (the fraction of flux misplaced), at the texels and "
-             f"through the {WIDE}×{WIDE}-texel box filter, on texels below the water's lowest point; "
+             f"through the {WIDE}×{WIDE}-texel box filter, on texels below the water's lowest point"
+             + (" and, for the extension (transmitted + reflected light, as its bakes hold), above its highest "
+                "point (the reference traces the reflected photons too; the peers, which add direct light there, "
+                "and the equal-error ratios use the texels under the water only)"
+                if ref.get("reflections") else "") + "; "
              "*flux / reference*: the light the method puts on those texels over the reference's.", "",
              "| method | setting | s/frame | rel-L1 texels | RMSE texels (W/m²) | PSNR texels (dB) | rel-L1 "
              f"{WIDE}× | PSNR {WIDE}× (dB) | flux / reference |",
@@ -482,10 +625,26 @@ def markdown_text(result):
         lines.append(f"- {name}: " + (f"baked at {', '.join(map(str, info['samples']))} samples"
                                       + (f" ({info['stopped']})" if info.get("stopped") else "")
                                       if info.get("ran") else f"not run: {info['reason']}"))
+    lux = result.luxcore
+    if lux:
+        lines += ["", "## LuxCore"]
+        if lux.get("ran"):
+            lines.append(f"- LuxCoreRender's light tracer (LIGHTCPU, pyluxcore, {lux['threads']} thread) on the "
+                         f"exported scene, filmed onto {', '.join(lux['receivers'])} at "
+                         f"{', '.join(f'{h:.3g}' for h in lux['halt_seconds'])} s a receiver"
+                         + (f" ({lux['stopped']})" if lux.get("stopped") else "")
+                         + "; its errors are over those receivers' texels only (docs/report.md says how the scene "
+                           "is exported and where it differs from the extension's physics)")
+            for name, why in lux.get("left_out", {}).items():
+                lines.append(f"- left out: {name}: {why}")
+        else:
+            lines.append(f"- not run: {lux.get('reason', '')}")
     if result.ratios:
         lines += ["", "## Seconds per frame at equal error (recommended final setting)"]
         for key, r in result.ratios.items():
-            if key == "lightsheet":
+            if key == "luxcore":
+                lines.append(_luxcore_ratio_line(r))
+            elif key == "lightsheet":
                 lines.append(f"- {r['note']}: " + (f"the extension reaches {r['rel_l1']:.1%} in "
                                                   f"{r['extension_seconds']:.3f} s: {r['ratio']:.0f}× less time"
                                                   if r["ratio"] else f"the extension does not reach {r['rel_l1']:.1%} "
@@ -501,6 +660,23 @@ def markdown_text(result):
             lines += ["", f"## {title}"] + [f"- {item}" for item in items]
     lines += ["", f"![error against run time]({result.plot or 'error_vs_time.png'})", ""]
     return "\n".join(lines)
+
+
+def _luxcore_ratio_line(r):
+    head = (f"- luxcore: at the extension's default ({r['setting']}: {r['extension_seconds']:.3f} s, rel-L1 "
+            f"{r['error']:.2%} on {', '.join(r['receivers'])}) ")
+    if r.get("at_most"):
+        return head + (f"LuxCore is there at its first point already: at most {r['other_seconds']:.1f} s, "
+                       f"**≤ {r['ratio']:.1f}×**")
+    if not r["bound"]:
+        return head + (f"LuxCore needs {r['other_seconds']:.1f} s: **{r['ratio']:.0f}×** (interpolated log–log between "
+                       "the two halt times on its own curve that bracket that error)")
+    text = head + (f"LuxCore got no lower than {r['other_best_error']:.2%} in {r['other_seconds']:.1f} s: "
+                   f"**≥ {r['ratio']:.0f}×**")
+    if r.get("extrapolated_seconds"):
+        text += (f"; its own trend (error ∝ seconds^{r['slope']:.2f} through its last points) reaches it in "
+                 f"~{r['extrapolated_seconds']:.0f} s: ~{r['extrapolated_ratio']:.0f}× (extrapolated)")
+    return text
 
 
 def plot_series(result):
@@ -536,7 +712,8 @@ def write_plot(path, result, use_matplotlib=True):
     for label, xs, ys, names in series:  # each curve in the order of its setting
         axes.loglog(xs, ys, marker="o", label=label)
         for x, y, name in zip(xs, ys, names):
-            short = (name.replace(" samples", "").replace(f"refine auto ({ADAPTIVE_REFINE_K})", "auto")
+            short = (name.replace(" samples", "").replace(" s a receiver", " s")
+                     .replace(f"refine auto ({ADAPTIVE_REFINE_K})", "auto")
                      .replace("refine ", "K"))
             axes.annotate(short, (x, y), textcoords="offset points", xytext=(3, 3), fontsize=6, alpha=0.8)
     for label, y in floors:
