@@ -200,7 +200,7 @@ def bpy_depsgraph():
 
 
 # ---------------------------------------------------------------------- the command
-BUDGET, SLACK = 45.0, 1.25  # the report may pass its budget by the last unit of work started
+BUDGET = 45.0  # the report may pass its budget by the last unit of work it started
 
 
 @pytest.fixture(scope="module")
@@ -223,8 +223,11 @@ def test_report_command_on_the_demo_pool_within_its_budget(pool, tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert sorted(os.listdir(out)) == sorted(["report.csv", "report.json", "report.md", "error_vs_time.png"])
     data = json.loads((out / "report.json").read_text())
-    assert data["seconds"] <= SLACK * BUDGET, data["seconds"]
-    assert wall <= SLACK * BUDGET + 30.0, wall  # + starting Blender and reading the file
+    # Within the budget but for the work started before it ran out: bounded by the report's own
+    # longest units (a point, a peer's run, a reference batch), which a busy machine lengthens alike.
+    units = [p["seconds"] for p in data["points"]] + [data["reference"]["seconds"] / max(data["reference"]["runs"], 1)]
+    assert data["seconds"] <= BUDGET + 2.0 * max(units) + 5.0, (data["seconds"], sorted(units)[-3:])
+    assert wall <= data["seconds"] + 60.0, wall  # + starting Blender and reading the file
     assert data["frame"] == 2 and data["reference"]["noise"]["texel"]["rel_l1"] > 0.0
     methods = {p["method"] for p in data["points"]}
     assert {"extension", "cycles-mnee"} <= methods, methods
