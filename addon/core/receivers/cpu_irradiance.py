@@ -117,34 +117,40 @@ def resolve_irradiance(beams, vectors, density, normals, mode):
     return (density * flat_cos)[:, None] * colour[None, :]
 
 
-def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density, shadow=None, medium=None):
-    """Exact inside test and irradiance for candidate pairs; adds into the sums. ``shadow``:
-    (blocked_below (M, 3), bias) or None; ``medium``: a non-clear ``Medium`` (per-channel sums)
-    or None."""
-    top = beams.top[beam_idx]  # (n, 3, 3)
-    dirs = beams.directions[beam_idx]
-    ids = beams.vertex_ids[beam_idx]
-    x = positions[point_idx]
+def watertight_inside(beams, x, beam_idx):
+    """Which points ``x`` (n, 3) lie inside the cross-section of beam ``beam_idx`` (n,) at their
+    depth: ``(edge, area2, inside)``, edge the three signed edge functions (m²), area2 twice the
+    cross-section's signed area (m²). Each edge is evaluated from its lower
+    vertex id, so a shared edge gives exactly opposite values in both neighbouring beams and a
+    point on it belongs to exactly one (watertight: no gaps, no doubles)."""
     q = beams.cross_section(x[:, 2], rows=beam_idx)  # (n, 3, 2)
-
+    ids = beams.vertex_ids[beam_idx]
     edge = np.empty((len(x), 3))
-    inside = np.ones(len(x), dtype=bool)
-    tie_ok = []
+    ties = []
     for k, (a, b) in enumerate(EDGES):  # three edges, not a loop over data
-        # Evaluate each edge from its lower vertex id so a shared edge gives exactly
-        # opposite values in both neighbouring beams (watertight: no gaps, no doubles).
         forward = ids[:, a] < ids[:, b]
         u = np.where(forward[:, None], q[:, a], q[:, b])
         v = np.where(forward[:, None], q[:, b], q[:, a])
         canonical = (v[:, 0] - u[:, 0]) * (x[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (x[:, 0] - u[:, 0])
         sign = np.where(forward, 1.0, -1.0)
         edge[:, k] = sign * canonical
-        tie_ok.append((canonical == 0.0, sign))
-    area2 = edge.sum(axis=1)  # twice the signed cross-section area
+        ties.append((canonical == 0.0, sign))
+    area2 = edge.sum(axis=1)
     orient = np.sign(area2)
-    for k, (on_edge, sign) in enumerate(tie_ok):
+    inside = area2 != 0.0
+    for k, (on_edge, sign) in enumerate(ties):
         inside &= (orient * edge[:, k] > 0.0) | (on_edge & (orient * sign > 0.0))
-    inside &= area2 != 0.0
+    return edge, area2, inside
+
+
+def _accumulate(beams, positions, beam_idx, point_idx, light_vectors, density, shadow=None, medium=None):
+    """Exact inside test and irradiance for candidate pairs; adds into the sums. ``shadow``:
+    (blocked_below (M, 3), bias) or None; ``medium``: a non-clear ``Medium`` (per-channel sums)
+    or None."""
+    top = beams.top[beam_idx]  # (n, 3, 3)
+    dirs = beams.directions[beam_idx]
+    x = positions[point_idx]
+    edge, area2, inside = watertight_inside(beams, x, beam_idx)
     if not inside.any():
         return
     keep = np.nonzero(inside)[0]

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import CausticInputError
-from ..light.beams import EDGES
 from ..occlusion.shadows import reach_bias
 from ..receivers.candidates import PAIR_BUDGET, PointGrid
+from ..receivers.cpu_irradiance import watertight_inside
 from .medium import CHANNELS, beam_transmittance
 
 DEFAULT_VOXEL = 0.1  # m
@@ -116,23 +116,7 @@ def fluence_at_points(beams, points, medium=None, blocked_below=None, pair_budge
         if not len(beam_idx):
             continue
         x = points[point_idx]
-        q = beams.cross_section(x[:, 2], rows=beam_idx)
-        ids = beams.vertex_ids[beam_idx]
-        edge = np.empty((len(x), 3))
-        ties = []
-        for k, (a, b) in enumerate(EDGES):  # as the point kernel: each edge from its lower vertex id
-            forward = ids[:, a] < ids[:, b]
-            u = np.where(forward[:, None], q[:, a], q[:, b])
-            v = np.where(forward[:, None], q[:, b], q[:, a])
-            canonical = (v[:, 0] - u[:, 0]) * (x[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (x[:, 0] - u[:, 0])
-            sign = np.where(forward, 1.0, -1.0)
-            edge[:, k] = sign * canonical
-            ties.append((canonical == 0.0, sign))
-        area2 = edge.sum(axis=1)
-        orient = np.sign(area2)
-        inside = area2 != 0.0
-        for k, (on_edge, sign) in enumerate(ties):
-            inside &= (orient * edge[:, k] > 0.0) | (on_edge & (orient * sign > 0.0))
+        edge, area2, inside = watertight_inside(beams, x, beam_idx)
         keep = np.flatnonzero(inside)
         if not len(keep):
             continue
