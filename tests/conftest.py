@@ -79,7 +79,13 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "blender: needs bpy (Blender as a Python module)")
 
 
+# Test modules that load pyluxcore into the test process: they run last, because once its bundled
+# libraries are loaded a later llvmpipe draw in the same process aborts (bpy 5.2.3, pyluxcore 2.11.2).
+LOADS_PYLUXCORE = ("test_report_luxcore.py",)
+
+
 def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: item.path.name in LOADS_PYLUXCORE)  # stable: the rest keep their order
     needs_bpy = pytest.mark.skip(reason="bpy is not installed in this Python")
     no_gpu = pytest.mark.skip(reason="Blender's gpu module is unavailable in background mode here")
     for item in items:

@@ -36,12 +36,16 @@ def _import_pyluxcore():
 
 
 def available():
-    """True when ``pyluxcore`` can be imported."""
+    """True when ``pyluxcore`` is installed, found without importing it: its bundled libraries,
+    once loaded, make Mesa's llvmpipe abort on a later draw in the same process (a GPU test after
+    the test collection imported it, bpy 5.2.3 with pyluxcore 2.11.2). A broken install then fails
+    when LuxCore runs, and the report ends its curve with the reason."""
+    import importlib.util
+
     try:
-        _import_pyluxcore()
-    except ImportError:
+        return importlib.util.find_spec("pyluxcore") is not None
+    except (ImportError, ValueError):
         return False
-    return True
 
 
 def _quiet(message):
