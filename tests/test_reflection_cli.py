@@ -11,25 +11,16 @@ import math
 import numpy as np
 import pytest
 from fuzz.contract import read_exr
-from test_reflection_pipeline import IOR, SIZE, STRENGTH, TILT, closed_forms
+from test_reflection_pipeline import IOR, SIZE, STRENGTH, TILT, WALL_SCENE, closed_forms
 
 from conftest import run_blender
 
 pytestmark = pytest.mark.blender
 
-SCENE = f"""
-import bpy, math, sys
-bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=4.0)
-bpy.context.active_object.name = "Water"
-bpy.ops.mesh.primitive_plane_add(size=2.0, location=(-2.05, 0.0, 0.5), rotation=(0.0, math.radians(90.0), 0.0))
-bpy.context.active_object.name = "Wall"
+SCENE = WALL_SCENE + """
+import sys
 bpy.ops.mesh.primitive_plane_add(size=0.6, location=(-1.0, 1.6, 1.0), rotation=(math.pi, 0.0, 0.0))
 bpy.context.active_object.name = "Canopy"
-sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-sun.data.energy = {STRENGTH}
-sun.rotation_euler = (0.0, {TILT}, 0.0)
-bpy.context.scene.collection.objects.link(sun)
 bpy.ops.wm.save_as_mainfile(filepath=sys.argv[sys.argv.index('--') + 1])
 """
 

@@ -28,6 +28,22 @@ def closed_forms():
     return STRENGTH * reflectance * sin_i, STRENGTH * cos_i * (1.0 - reflectance) * sin_t / cos_t
 
 
+# The scene of ``wall_scene`` as a script: the command-line tests save it (with a camera or a canopy
+# added) in a Blender of their own, so every test of the closed forms meets the same water, wall and sun.
+WALL_SCENE = f"""
+import bpy, math
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=4.0)
+bpy.context.active_object.name = "Water"
+bpy.ops.mesh.primitive_plane_add(size=2.0, location=(-2.05, 0.0, 0.5), rotation=(0.0, math.radians(90.0), 0.0))
+bpy.context.active_object.name = "Wall"
+sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+sun.data.energy = {STRENGTH!r}
+sun.rotation_euler = (0.0, {TILT!r}, 0.0)
+bpy.context.scene.collection.objects.link(sun)
+"""
+
+
 @pytest.fixture
 def wall_scene(extension):
     """Flat water (4 m grid at z = 0), a 2 m wall at x = −2.05 (5 cm past the water's edge, so it
@@ -35,15 +51,7 @@ def wall_scene(extension):
     ``STRENGTH`` ``TILT`` from vertical, light toward −x."""
     import bpy
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=4.0)
-    bpy.context.active_object.name = "Water"
-    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(-2.05, 0.0, 0.5), rotation=(0.0, math.radians(90.0), 0.0))
-    bpy.context.active_object.name = "Wall"
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = STRENGTH
-    sun.rotation_euler = (0.0, TILT, 0.0)
-    bpy.context.scene.collection.objects.link(sun)
+    exec(WALL_SCENE, {})
     bpy.context.view_layer.update()  # matrix_world of the sun
     return bpy.context.scene
 

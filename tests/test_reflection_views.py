@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 from fuzz.contract import read_exr
-from test_reflection_pipeline import IOR, STRENGTH, TILT, closed_forms, wall_scene  # noqa: F401 (a fixture)
+from test_reflection_pipeline import IOR, STRENGTH, TILT, WALL_SCENE, closed_forms, wall_scene  # noqa: F401 (a fixture)
 
 from conftest import run_blender
 
@@ -25,17 +25,8 @@ pytestmark = pytest.mark.blender
 PIXELS = 64
 ALBEDO = 0.8  # a receiver without a material
 
-SCENE = f"""
-import bpy, math, sys
-bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=4.0)
-bpy.context.active_object.name = "Water"
-bpy.ops.mesh.primitive_plane_add(size=2.0, location=(-2.05, 0.0, 0.5), rotation=(0.0, math.radians(90.0), 0.0))
-bpy.context.active_object.name = "Wall"
-sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-sun.data.energy = {STRENGTH}
-sun.rotation_euler = (0.0, {TILT}, 0.0)
-bpy.context.scene.collection.objects.link(sun)
+SCENE = WALL_SCENE + f"""
+import sys
 camera = bpy.data.objects.new("Side", bpy.data.cameras.new("Side"))
 camera.data.type = "ORTHO"
 camera.data.ortho_scale = 2.4

@@ -32,12 +32,12 @@ def test_pooled_exr_is_the_same_bytes(tmp_path, half, height):
 
 @pytest.mark.parametrize("height", [100, 64, 300, 1])
 def test_pooled_preview_is_the_same_bytes(tmp_path, height):
-    from addon.commands.bake import preview_png, preview_rgb8
+    from addon.commands.bake import PreviewPng, preview_rgb8
 
     rgb = _image(height)
     path = tmp_path / "one.png"
     image_io.write_png(str(path), preview_rgb8(rgb, 40.0))
-    assert preview_png(rgb, 40.0, image_io.worker_pool()).result() == path.read_bytes()
+    assert PreviewPng(rgb, 40.0, image_io.worker_pool()).result() == path.read_bytes()
 
 
 def test_a_failing_block_fails_the_exr_and_leaves_nothing(tmp_path, monkeypatch):

@@ -420,7 +420,7 @@ def bake_frame(state, settings, backend="cpu", folders=None, written=None):
         preview = os.path.join(folder, f"{frame:04d}.png")
         encoded = None  # the preview's PNG bytes, encoded on the pool while the EXR is written
         if pool is not None and settings.previews and not settings.png16:
-            encoded = preview_png(image, reference, pool)
+            encoded = PreviewPng(image, reference, pool)
         try:
             clipped = write_exr(path, image, half=settings.half, pool=pool)
         except BaseException:
@@ -515,15 +515,12 @@ class _PooledRows:
             band.cancel()
 
 
-def preview_png(image, reference, pool):
+class PreviewPng:
     """The preview PNG's bytes (``encode_png(preview_rgb8(image, reference))``, the same bytes)
     made on ``pool``: ``.result()`` gives them (or raises the encoding's error), ``.cancel()``
     drops what has not started. The bands are tone-mapped on the pool, then compressed in order
     by one task submitted after them (so it waits only on tasks already taken: no deadlock)."""
-    return _PreviewJob(image, reference, pool)
 
-
-class _PreviewJob:
     def __init__(self, image, reference, pool):
         self.rows = _PooledRows(image, reference, pool)
         self.future = pool.submit(encode_png, self.rows)
